@@ -1,0 +1,175 @@
+"""DrQ-v2: DDPG with n-step returns, a twin critic and random-shift augmentation, from pixels.
+
+Read top to bottom: :meth:`DrQV2Agent.act` picks actions, :meth:`DrQV2Agent.update` does one
+critic step (which alone trains the encoder) and one actor step on features the actor cannot
+backpropagate into, then soft-updates the target critic. Update methods return metric dicts
+of detached tensors (no host sync in the hot path); the trainer converts them when logging.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from patchail.config import Config, parse_schedule
+from patchail.networks import Actor, Critic, Encoder, random_shift
+
+
+def sample_clipped(mean: torch.Tensor, std: float, clip: float, generator: torch.Generator) -> torch.Tensor:
+    """``mean + clip(std * eps, -clip, clip)``, clamped to [-1, 1] with a straight-through gradient.
+
+    The noise carries no gradient, so gradients reach ``mean`` unchanged (reparameterised).
+    """
+    eps = torch.randn(mean.shape, device=mean.device, generator=generator, dtype=torch.float32)
+    noise = (eps * std).clamp(-clip, clip)
+    x = mean.float() + noise
+    return x - x.detach() + x.detach().clamp(-1.0, 1.0)
+
+
+class DrQV2Agent:
+    """The DrQ-v2 learner.
+
+    ``metric_keys`` lists the keys of the dict returned by :meth:`update`.
+
+    Args:
+        obs_shape: ``(3 * frame_stack, H, W)``.
+        action_dim: action size ``A``.
+        cfg: run configuration (learner fields are used).
+    """
+
+    metric_keys = ("train/critic_loss", "train/critic_q", "train/critic_target", "train/actor_loss",
+                   "train/actor_std", "train/batch_reward")
+
+    def __init__(self, obs_shape: tuple[int, int, int], action_dim: int, cfg: Config) -> None:
+        self.cfg = cfg
+        self.device = torch.device(cfg.device)
+        self.action_dim = action_dim
+        self.encoder = Encoder(obs_shape[0], obs_shape[1], cfg.encoder_channels).to(self.device)
+        repr_dim = self.encoder.repr_dim
+        self.actor = Actor(repr_dim, action_dim, cfg.feature_dim, cfg.hidden_dim).to(self.device)
+        self.critic = Critic(repr_dim, action_dim, cfg.feature_dim, cfg.hidden_dim).to(self.device)
+        self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
+        # One Adam over encoder + critic equals separate ones: Adam is per-parameter.
+        self.critic_opt = torch.optim.Adam(
+            list(self.encoder.parameters()) + list(self.critic.parameters()), lr=cfg.lr)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr)
+        self.std = parse_schedule(cfg.std_schedule)
+        self.generator = torch.Generator(device=self.device)
+        self.generator.manual_seed(cfg.seed)
+
+    # ------------------------------------------------------------------ helpers
+    def autocast(self):
+        if self.cfg.precision == "bf16":
+            return torch.autocast(device_type=self.device.type, dtype=torch.bfloat16)
+        return contextlib.nullcontext()
+
+    def augment(self, obs: torch.Tensor) -> torch.Tensor:
+        return random_shift(obs, self.cfg.aug_pad, self.generator)
+
+    def to_device(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        return {k: v.to(self.device, non_blocking=True) for k, v in batch.items()}
+
+    def train(self, training: bool = True) -> None:
+        for m in (self.encoder, self.actor, self.critic):
+            m.train(training)
+
+    # ------------------------------------------------------------------ acting
+    @torch.no_grad()
+    def act(self, obs: np.ndarray, step: int, eval_mode: bool) -> np.ndarray:
+        """Action ``(A,)`` in [-1, 1] for one observation ``(3k, H, W)`` uint8."""
+        x = torch.as_tensor(obs, device=self.device).unsqueeze(0)
+        with self.autocast():
+            mean = self.actor(self.encoder(x)).float()
+        if eval_mode:
+            action = mean
+        else:
+            eps = torch.randn(mean.shape, device=self.device, generator=self.generator)
+            action = (mean + eps * self.std(step)).clamp(-1.0, 1.0)
+        return action[0].cpu().numpy()
+
+    # ------------------------------------------------------------------ learning
+    def critic_loss(self, h: torch.Tensor, action, reward, discount, h_next, step: int):
+        """TD loss of both Q heads against ``r + discount * min(Q1', Q2')(s', a' ~ pi)``.
+
+        Shapes: ``h``, ``h_next`` ``(B, repr_dim)``; ``action`` ``(B, A)``; ``reward``, ``discount`` ``(B,)``.
+        """
+        with torch.no_grad():
+            with self.autocast():
+                next_mean = self.actor(h_next)
+            next_action = sample_clipped(next_mean, self.std(step), self.cfg.std_clip, self.generator)
+            with self.autocast():
+                tq1, tq2 = self.critic_target(h_next, next_action)
+            target = reward + discount * torch.min(tq1, tq2).float()
+        with self.autocast():
+            q1, q2 = self.critic(h, action)
+        loss = F.mse_loss(q1.float(), target) + F.mse_loss(q2.float(), target)
+        return loss, q1.detach().float().mean(), target.mean()
+
+    def update_critic(self, obs, action, reward, discount, next_obs, step: int) -> tuple[dict, torch.Tensor]:
+        """One critic + encoder step. Returns metrics and the detached features of ``obs``."""
+        with self.autocast():
+            h = self.encoder(obs)
+            with torch.no_grad():
+                h_next = self.encoder(next_obs)
+        loss, q, target = self.critic_loss(h, action, reward, discount, h_next, step)
+        self.critic_opt.zero_grad(set_to_none=True)
+        loss.backward()
+        self.critic_opt.step()
+        metrics = {"train/critic_loss": loss.detach(), "train/critic_q": q, "train/critic_target": target}
+        return metrics, h.detach()
+
+    def update_actor(self, h: torch.Tensor, step: int) -> dict:
+        """One actor step maximising ``min(Q1, Q2)`` on detached features ``h`` ``(B, repr_dim)``."""
+        with self.autocast():
+            mean = self.actor(h)
+        action = sample_clipped(mean, self.std(step), self.cfg.std_clip, self.generator)
+        with self.autocast():
+            q1, q2 = self.critic(h, action)
+        loss = -torch.min(q1, q2).float().mean()
+        self.actor_opt.zero_grad(set_to_none=True)
+        loss.backward()
+        self.actor_opt.step()
+        return {"train/actor_loss": loss.detach(), "train/actor_std": torch.tensor(self.std(step))}
+
+    @torch.no_grad()
+    def soft_update_target(self) -> None:
+        tau = self.cfg.critic_tau
+        for p, tp in zip(self.critic.parameters(), self.critic_target.parameters()):
+            tp.lerp_(p, tau)
+
+    def update(self, batch: dict[str, torch.Tensor], step: int) -> dict[str, torch.Tensor]:
+        """One DrQ-v2 update on a replay batch (see :meth:`ReplayBuffer.sample`)."""
+        batch = self.to_device(batch)
+        obs = self.augment(batch["obs"])
+        next_obs = self.augment(batch["next_obs"])
+        metrics, h = self.update_critic(obs, batch["action"], batch["reward"], batch["discount"],
+                                        next_obs, step)
+        metrics.update(self.update_actor(h, step))
+        self.soft_update_target()
+        metrics["train/batch_reward"] = batch["reward"].mean()
+        return metrics
+
+    # ------------------------------------------------------------------ persistence
+    def state_dict(self) -> dict:
+        return {
+            "encoder": self.encoder.state_dict(),
+            "actor": self.actor.state_dict(),
+            "critic": self.critic.state_dict(),
+            "critic_target": self.critic_target.state_dict(),
+            "critic_opt": self.critic_opt.state_dict(),
+            "actor_opt": self.actor_opt.state_dict(),
+            "generator": self.generator.get_state(),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        self.encoder.load_state_dict(state["encoder"])
+        self.actor.load_state_dict(state["actor"])
+        self.critic.load_state_dict(state["critic"])
+        self.critic_target.load_state_dict(state["critic_target"])
+        self.critic_opt.load_state_dict(state["critic_opt"])
+        self.actor_opt.load_state_dict(state["actor_opt"])
+        self.generator.set_state(state["generator"])

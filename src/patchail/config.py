@@ -1,0 +1,209 @@
+"""Run configuration: every hyperparameter in one typed, frozen dataclass, plus named presets.
+
+Units: ``frames`` count physics control steps (as DrQ-v2 does); one agent step is
+``action_repeat`` frames. Agent-step quantities say so in their name or doc.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+
+class ConfigError(ValueError):
+    """A configuration value is invalid; the message names the key."""
+
+
+def _f(default: Any, doc: str):
+    return field(default=default, metadata={"doc": doc})
+
+
+@dataclass(frozen=True)
+class Config:
+    """Hyperparameters of a run (DrQ-v2 learner; imitation fields are added by later modules)."""
+
+    # --- environment
+    task: str = _f("cartpole_swingup", "dm_control task, `domain_task`")
+    action_repeat: int = _f(2, "physics control steps per agent step")
+    frame_stack: int = _f(3, "frames stacked into one observation")
+    image_size: int = _f(84, "rendered image height = width, pixels")
+    fast_render: bool = _f(False, "no shadows/reflections/multisampling (changes the images)")
+    # --- run
+    seed: int = _f(0, "seed of every random source of the run")
+    frames: int = _f(1_000_000, "total environment frames (physics control steps) to train for")
+    device: str = _f("cpu", "torch device: cpu or cuda")
+    precision: str = _f("fp32", "fp32, or bf16 autocast for network forwards (losses stay fp32)")
+    num_threads: int = _f(0, "torch intra-op threads (0: torch's default)")
+    # --- replay
+    replay_capacity: int = _f(150_000, "steps kept in replay (one frame each)")
+    nstep: int = _f(3, "n of the n-step returns")
+    gamma: float = _f(0.99, "discount")
+    # --- learner (DrQ-v2)
+    batch_size: int = _f(256, "mini-batch size")
+    lr: float = _f(1e-4, "Adam learning rate of actor, critic and encoder")
+    feature_dim: int = _f(50, "trunk output (Linear -> LayerNorm -> Tanh) width")
+    hidden_dim: int = _f(1024, "actor/critic MLP width")
+    encoder_channels: int = _f(32, "channels of each encoder conv layer")
+    critic_tau: float = _f(0.01, "soft-update rate of the target critic")
+    std_schedule: str = _f("linear(1.0,0.1,500000)", "exploration std: a float or linear(init,final,agent_steps)")
+    std_clip: float = _f(0.3, "clip of the exploration noise in target/actor sampling")
+    exploration_steps: int = _f(2000, "agent steps of uniform random actions at the start (counted in the budget)")
+    update_every_steps: int = _f(2, "agent steps between updates")
+    aug_pad: int = _f(4, "random-shift padding, pixels (0 disables)")
+    # --- evaluation, logging, checkpoints
+    eval_every_frames: int = _f(20_000, "frames between evaluations (also at frame 0)")
+    eval_episodes: int = _f(10, "episodes per evaluation")
+    log_every_frames: int = _f(10_000, "frames between train.csv rows")
+    checkpoint_every_frames: int = _f(50_000, "frames between checkpoints (taken at episode ends)")
+
+    # ------------------------------------------------------------------
+    def validate(self) -> "Config":
+        positive = ["action_repeat", "frame_stack", "image_size", "frames", "replay_capacity", "nstep",
+                    "batch_size", "feature_dim", "hidden_dim", "encoder_channels", "update_every_steps",
+                    "eval_every_frames", "log_every_frames", "checkpoint_every_frames"]
+        for key in positive:
+            if getattr(self, key) <= 0:
+                raise ConfigError(f"config key {key!r} must be > 0, got {getattr(self, key)!r}")
+        for key in ["exploration_steps", "eval_episodes", "aug_pad", "num_threads", "seed"]:
+            if getattr(self, key) < 0:
+                raise ConfigError(f"config key {key!r} must be >= 0, got {getattr(self, key)!r}")
+        if not 0.0 < self.gamma <= 1.0:
+            raise ConfigError(f"config key 'gamma' must be in (0, 1], got {self.gamma!r}")
+        if not 0.0 < self.critic_tau <= 1.0:
+            raise ConfigError(f"config key 'critic_tau' must be in (0, 1], got {self.critic_tau!r}")
+        if self.lr <= 0:
+            raise ConfigError(f"config key 'lr' must be > 0, got {self.lr!r}")
+        if self.precision not in ("fp32", "bf16"):
+            raise ConfigError(f"config key 'precision' must be fp32 or bf16, got {self.precision!r}")
+        if not re.fullmatch(r"(cpu|cuda(:\d+)?)", self.device):
+            raise ConfigError(f"config key 'device' must be cpu or cuda[:N], got {self.device!r}")
+        try:
+            parse_schedule(self.std_schedule)
+        except ValueError as exc:
+            raise ConfigError(f"config key 'std_schedule': {exc}") from None
+        return self
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    def replace(self, **changes: Any) -> "Config":
+        return dataclasses.replace(self, **changes)
+
+
+def field_docs(cls=Config) -> dict[str, str]:
+    return {f.name: f.metadata.get("doc", "") for f in fields(cls)}
+
+
+def parse_schedule(spec: str):
+    """``"0.2"`` or ``"linear(init,final,duration)"`` -> a function of the agent step."""
+    spec = str(spec).replace(" ", "")
+    try:
+        value = float(spec)
+        return lambda step: value
+    except ValueError:
+        pass
+    m = re.fullmatch(r"linear\(([^,]+),([^,]+),([^,]+)\)", spec)
+    if not m:
+        raise ValueError(f"cannot parse schedule {spec!r}; use a float or linear(init,final,steps)")
+    init, final, duration = (float(g) for g in m.groups())
+    if duration <= 0:
+        raise ValueError(f"schedule duration must be > 0 in {spec!r}")
+
+    def schedule(step: int) -> float:
+        mix = min(max(step / duration, 0.0), 1.0)
+        return (1.0 - mix) * init + mix * final
+
+    return schedule
+
+
+def _paper() -> Config:
+    return Config()
+
+
+def _cpu() -> Config:
+    # A reduced configuration that learns cartpole_swingup on 2 CPU cores in about an hour.
+    # See docs/presets.md for what changed and why.
+    return Config(
+        frames=100_000,
+        action_repeat=4,
+        image_size=64,
+        fast_render=True,
+        precision="bf16",
+        batch_size=128,
+        hidden_dim=256,
+        lr=3e-4,
+        std_schedule="linear(1.0,0.1,10000)",
+        exploration_steps=1000,
+        replay_capacity=100_000,
+        eval_every_frames=10_000,
+        eval_episodes=5,
+        log_every_frames=2_000,
+        checkpoint_every_frames=20_000,
+    )
+
+
+def _smoke() -> Config:
+    # Tiny: seconds per run, for tests. Learns nothing useful.
+    return Config(
+        frames=2_000,
+        image_size=32,
+        fast_render=True,
+        batch_size=16,
+        hidden_dim=32,
+        feature_dim=16,
+        encoder_channels=8,
+        replay_capacity=5_000,
+        std_schedule="linear(1.0,0.1,1000)",
+        exploration_steps=200,
+        eval_every_frames=1_000,
+        eval_episodes=1,
+        log_every_frames=500,
+        checkpoint_every_frames=1_000,
+    )
+
+
+PRESETS = {"paper": _paper, "cpu": _cpu, "smoke": _smoke}
+
+
+def coerce(key: str, raw: str) -> Any:
+    """Parse ``raw`` (a string from the command line) into the type of field ``key``."""
+    types = {f.name: f.type for f in fields(Config)}
+    if key not in types:
+        raise ConfigError(f"unknown config key {key!r}; known keys: {', '.join(sorted(types))}")
+    kind = types[key]
+    try:
+        if kind in ("bool", bool):
+            if raw.lower() in ("1", "true", "yes", "on"):
+                return True
+            if raw.lower() in ("0", "false", "no", "off"):
+                return False
+            raise ValueError(raw)
+        if kind in ("int", int):
+            return int(float(raw)) if re.fullmatch(r"[0-9.eE+-]+", raw) and float(raw).is_integer() else int(raw)
+        if kind in ("float", float):
+            return float(raw)
+        return raw
+    except ValueError:
+        raise ConfigError(f"config key {key!r} expects {kind}, got {raw!r}") from None
+
+
+def make_config(preset: str = "paper", **overrides: Any) -> Config:
+    """The named preset with ``overrides`` applied, validated."""
+    if preset not in PRESETS:
+        raise ConfigError(f"unknown preset {preset!r}; known presets: {', '.join(PRESETS)}")
+    base = PRESETS[preset]()
+    names = {f.name for f in fields(Config)}
+    for key in overrides:
+        if key not in names:
+            raise ConfigError(f"unknown config key {key!r}; known keys: {', '.join(sorted(names))}")
+    return base.replace(**{k: v for k, v in overrides.items() if v is not None}).validate()
+
+
+def config_from_dict(data: dict[str, Any]) -> Config:
+    names = {f.name for f in fields(Config)}
+    unknown = set(data) - names
+    if unknown:
+        raise ConfigError(f"unknown config keys {sorted(unknown)}")
+    return Config(**data).validate()

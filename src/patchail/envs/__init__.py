@@ -1,0 +1,28 @@
+"""Pixel environments: the paper's DeepMind Control tasks behind one small interface.
+
+Importing this package needs no environment variables: a headless OpenGL backend
+is chosen automatically (see :mod:`patchail.envs.rendering`).
+"""
+
+from patchail.envs.dmc import (
+    DEFAULT_CAMERA,
+    PAPER_TASKS,
+    DMCEnv,
+    UnknownTaskError,
+    known_tasks,
+    make_env,
+    split_task,
+)
+from patchail.envs.rendering import RenderingUnavailableError, ensure_gl_backend
+
+__all__ = [
+    "DEFAULT_CAMERA",
+    "PAPER_TASKS",
+    "DMCEnv",
+    "RenderingUnavailableError",
+    "UnknownTaskError",
+    "ensure_gl_backend",
+    "known_tasks",
+    "make_env",
+    "split_task",
+]

@@ -1,0 +1,226 @@
+"""DeepMind Control Suite tasks as pixel environments with a Gymnasium-style API."""
+
+from __future__ import annotations
+
+from collections import deque
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+
+from patchail.envs.rendering import ensure_gl_backend
+
+ensure_gl_backend()
+
+import mujoco  # noqa: E402  (needs MUJOCO_GL, set just above)
+from dm_control import suite  # noqa: E402
+
+#: The seven DeepMind Control tasks of the paper (Table 1).
+PAPER_TASKS: tuple[str, ...] = (
+    "cartpole_swingup",
+    "cheetah_run",
+    "finger_spin",
+    "hopper_stand",
+    "walker_stand",
+    "walker_walk",
+    "quadruped_run",
+)
+
+#: Camera per domain; the paper (like DrQ-v2) films quadruped from camera 2.
+DEFAULT_CAMERA: dict[str, int] = {"quadruped": 2}
+
+
+class UnknownTaskError(ValueError):
+    """The task name matches no dm_control ``domain_task``."""
+
+
+def known_tasks() -> list[str]:
+    """All ``domain_task`` names this module can build (paper tasks first)."""
+    others = sorted(f"{d}_{t}" for d, t in suite.ALL_TASKS if f"{d}_{t}" not in PAPER_TASKS)
+    return list(PAPER_TASKS) + others
+
+
+def split_task(task: str) -> tuple[str, str]:
+    """``"ball_in_cup_catch"`` -> ``("ball_in_cup", "catch")``; raises :class:`UnknownTaskError`."""
+    for domain, name in suite.ALL_TASKS:
+        if f"{domain}_{name}" == task:
+            return domain, name
+    raise UnknownTaskError(
+        f"unknown task {task!r}; known tasks: {', '.join(known_tasks())}"
+    )
+
+
+class DMCEnv:
+    """A dm_control task seen through a camera, with action repeat and frame stacking.
+
+    Observations are ``uint8`` arrays of shape ``(3 * frame_stack, image_size, image_size)``,
+    channels first, oldest frame first. Actions live in ``[-1, 1]^A`` and are rescaled to the
+    task's bounds. One agent step runs ``action_repeat`` physics control steps ("frames");
+    ``reward`` is the sum of the true rewards of those steps. It is the ground truth: imitation
+    learners must only use it for evaluation.
+
+    ``info`` carries ``physics_states`` (``(k, S)``, the state after each of the ``k`` physics
+    steps just run), ``physics_rewards`` (``(k,)``) and ``frames`` (``k``), which is what demo
+    recording needs to replay an episode exactly.
+
+    Args:
+        fast_render: skip shadows, reflections and multisampling (about 10x faster in software
+            rendering). This *changes the images*; keep it off for paper fidelity, and use the same
+            setting for demonstrations and the learner.
+    """
+
+    metadata = {"render_modes": ["rgb_array"]}
+
+    def __init__(
+        self,
+        task: str,
+        seed: int = 0,
+        action_repeat: int = 2,
+        frame_stack: int = 3,
+        image_size: int = 84,
+        camera: int | None = None,
+        fast_render: bool = False,
+    ) -> None:
+        if action_repeat < 1:
+            raise ValueError(f"action_repeat must be >= 1, got {action_repeat}")
+        if frame_stack < 1:
+            raise ValueError(f"frame_stack must be >= 1, got {frame_stack}")
+        if image_size < 8:
+            raise ValueError(f"image_size must be >= 8, got {image_size}")
+        domain, name = split_task(task)
+        self.task = task
+        self.action_repeat = action_repeat
+        self.frame_stack = frame_stack
+        self.image_size = image_size
+        self.camera = DEFAULT_CAMERA.get(domain, 0) if camera is None else camera
+        self.fast_render = fast_render
+        self._env = suite.load(domain, name, task_kwargs={"random": seed})
+        spec = self._env.action_spec()
+        self._low = spec.minimum.astype(np.float64)
+        self._high = spec.maximum.astype(np.float64)
+        self.action_space = spaces.Box(-1.0, 1.0, shape=spec.shape, dtype=np.float32, seed=seed)
+        self.observation_space = spaces.Box(
+            0, 255, shape=(3 * frame_stack, image_size, image_size), dtype=np.uint8
+        )
+        self._renderer: mujoco.Renderer | None = None
+        self._frames: deque[np.ndarray] = deque(maxlen=frame_stack)
+        self._done = True
+
+    # ------------------------------------------------------------------ rendering
+    @property
+    def physics(self):
+        """The dm_control ``Physics`` of the task."""
+        return self._env.physics
+
+    def _get_renderer(self) -> mujoco.Renderer:
+        if self._renderer is None:
+            model = self.physics.model.ptr
+            if self.fast_render:
+                model.vis.quality.offsamples = 0
+            self._renderer = mujoco.Renderer(model, self.image_size, self.image_size)
+            if self.fast_render:
+                self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
+                self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
+        return self._renderer
+
+    def render_frame(self) -> np.ndarray:
+        """The current camera image, ``(3, H, W)`` uint8."""
+        renderer = self._get_renderer()
+        renderer.update_scene(self.physics.data.ptr, camera=self.camera)
+        return np.ascontiguousarray(renderer.render().transpose(2, 0, 1))
+
+    def render(self) -> np.ndarray:
+        """Gymnasium-style render: the current image as ``(H, W, 3)`` uint8."""
+        return self.render_frame().transpose(1, 2, 0)
+
+    def _observation(self) -> np.ndarray:
+        return np.concatenate(list(self._frames), axis=0)
+
+    # ------------------------------------------------------------------ state
+    def get_physics_state(self) -> np.ndarray:
+        """Full simulator state (qpos, qvel, act, ...) as a float64 vector."""
+        return np.asarray(self.physics.get_state()).copy()
+
+    def set_physics_state(self, state: np.ndarray) -> None:
+        """Restore a state from :meth:`get_physics_state` (derived quantities recomputed)."""
+        with self.physics.reset_context():
+            self.physics.set_state(np.asarray(state, dtype=np.float64))
+
+    def render_state(self, state: np.ndarray) -> np.ndarray:
+        """Set the simulator to ``state`` and return its image ``(3, H, W)``."""
+        self.set_physics_state(state)
+        return self.render_frame()
+
+    def get_rng_state(self) -> dict[str, Any]:
+        """The task's random state (initial-state sampling), for exact resumption."""
+        kind, keys, pos, has_gauss, cached = self._env.task.random.get_state()
+        return {"kind": kind, "keys": keys.copy(), "pos": int(pos),
+                "has_gauss": int(has_gauss), "cached": float(cached)}
+
+    def set_rng_state(self, state: dict[str, Any]) -> None:
+        self._env.task.random.set_state(
+            (state["kind"], np.asarray(state["keys"], dtype=np.uint32), int(state["pos"]),
+             int(state["has_gauss"]), float(state["cached"]))
+        )
+
+    # ------------------------------------------------------------------ API
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        """Start an episode. Returns ``(obs, info)``; ``seed`` reseeds the task's RNG."""
+        if seed is not None:
+            self._env.task.random.seed(seed)
+            self.action_space.seed(seed)
+        self._env.reset()
+        self._done = False
+        frame = self.render_frame()
+        self._frames.clear()
+        for _ in range(self.frame_stack):
+            self._frames.append(frame)
+        state = self.get_physics_state()
+        info = {"physics_states": state[None], "physics_rewards": np.zeros(0), "frames": 0}
+        return self._observation(), info
+
+    def step(self, action: np.ndarray):
+        """Run ``action_repeat`` control steps. Returns ``obs, reward, terminated, truncated, info``."""
+        if self._done:
+            raise RuntimeError("the episode has ended; call reset() before step()")
+        action = np.asarray(action, dtype=np.float64).reshape(self.action_space.shape)
+        if not np.all(np.isfinite(action)):
+            raise ValueError(f"action must be finite, got {action}")
+        scaled = self._low + (np.clip(action, -1.0, 1.0) + 1.0) * 0.5 * (self._high - self._low)
+        states, rewards = [], []
+        terminated = truncated = False
+        for _ in range(self.action_repeat):
+            ts = self._env.step(scaled)
+            rewards.append(ts.reward or 0.0)
+            states.append(self.get_physics_state())
+            if ts.last():
+                terminated = ts.discount == 0.0
+                truncated = not terminated
+                break
+        self._done = terminated or truncated
+        self._frames.append(self.render_frame())
+        info = {
+            "physics_states": np.stack(states),
+            "physics_rewards": np.asarray(rewards, dtype=np.float64),
+            "frames": len(rewards),
+        }
+        return self._observation(), float(sum(rewards)), terminated, truncated, info
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+
+def make_env(
+    task: str,
+    seed: int = 0,
+    action_repeat: int = 2,
+    frame_stack: int = 3,
+    image_size: int = 84,
+    camera: int | None = None,
+    fast_render: bool = False,
+) -> DMCEnv:
+    """Build a pixel environment for ``task`` (see :class:`DMCEnv`)."""
+    return DMCEnv(task, seed=seed, action_repeat=action_repeat, frame_stack=frame_stack,
+                  image_size=image_size, camera=camera, fast_render=fast_render)

@@ -1,0 +1,136 @@
+"""Networks of the pixel learner (DrQ-v2 style), as described in the paper's appendix.
+
+* :class:`Encoder` - 4 conv layers, 3x3 kernels, 32 channels, first stride 2, no padding:
+  84x84 -> 41 -> 39 -> 37 -> 35, i.e. a ``32 * 35 * 35 = 39200`` feature vector.
+* :class:`Actor` / :class:`Critic` - each with its own trunk Linear -> LayerNorm -> Tanh
+  (``feature_dim``) and MLPs of width ``hidden_dim``; the critic is a twin Q network.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+import torch.nn.functional as F
+
+
+def orthogonal_init(module: nn.Module) -> None:
+    """Orthogonal weights and zero biases for linear and conv layers (ReLU gain for convs)."""
+    if isinstance(module, nn.Linear):
+        nn.init.orthogonal_(module.weight)
+        if module.bias is not None:
+            nn.init.zeros_(module.bias)
+    elif isinstance(module, nn.Conv2d):
+        nn.init.orthogonal_(module.weight, nn.init.calculate_gain("relu"))
+        if module.bias is not None:
+            nn.init.zeros_(module.bias)
+
+
+def to_unit_range(obs: torch.Tensor) -> torch.Tensor:
+    """uint8 pixels (or floats in [0, 255]) -> floats in [-0.5, 0.5]."""
+    return obs.float() / 255.0 - 0.5
+
+
+class Encoder(nn.Module):
+    """Conv encoder: ``(B, C, H, W)`` pixels -> ``(B, repr_dim)`` features."""
+
+    def __init__(self, in_channels: int, image_size: int, channels: int = 32) -> None:
+        super().__init__()
+        self.convs = nn.Sequential(
+            nn.Conv2d(in_channels, channels, 3, stride=2), nn.ReLU(),
+            nn.Conv2d(channels, channels, 3, stride=1), nn.ReLU(),
+            nn.Conv2d(channels, channels, 3, stride=1), nn.ReLU(),
+            nn.Conv2d(channels, channels, 3, stride=1), nn.ReLU(),
+        )
+        side = (image_size - 3) // 2 + 1 - 6
+        if side < 1:
+            raise ValueError(f"image_size {image_size} is too small for the encoder")
+        self.feature_map = (channels, side, side)
+        self.repr_dim = channels * side * side
+        self.apply(orthogonal_init)
+
+    def forward_maps(self, obs: torch.Tensor) -> torch.Tensor:
+        """Last conv feature maps ``(B, channels, side, side)``; used for attention maps."""
+        return self.convs[1:](scaled_first_conv(self.convs[0], obs))
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.forward_maps(obs).flatten(1)
+
+
+def scaled_first_conv(conv: nn.Conv2d, obs: torch.Tensor) -> torch.Tensor:
+    """``conv(obs / 255 - 0.5)`` for pixel input, without materialising the scaled image.
+
+    The affine input scaling is folded into the weights (``W / 255``, ``b - 0.5 * sum W``), which
+    is exact for zero padding-free convolutions and saves two full passes over the batch. The
+    pixels are cast once, straight to the autocast dtype when autocast is on.
+    """
+    if obs.dtype.is_floating_point and not torch.is_autocast_enabled(obs.device.type):
+        dtype = obs.dtype
+    elif torch.is_autocast_enabled(obs.device.type):
+        dtype = torch.get_autocast_dtype(obs.device.type)
+    else:
+        dtype = torch.float32
+    if conv.padding != (0, 0) and conv.padding != 0:
+        return conv(to_unit_range(obs).to(dtype))
+    weight = conv.weight / 255.0
+    bias = conv.bias - 0.5 * conv.weight.sum(dim=(1, 2, 3))
+    return F.conv2d(obs.to(dtype), weight.to(dtype), bias.to(dtype), conv.stride, 0, conv.dilation, conv.groups)
+
+
+def mlp(in_dim: int, hidden_dim: int, out_dim: int, layers: int = 2) -> nn.Sequential:
+    """``layers`` hidden ReLU layers of width ``hidden_dim`` then a linear output."""
+    mods: list[nn.Module] = []
+    dim = in_dim
+    for _ in range(layers):
+        mods += [nn.Linear(dim, hidden_dim), nn.ReLU(inplace=True)]
+        dim = hidden_dim
+    mods.append(nn.Linear(dim, out_dim))
+    return nn.Sequential(*mods)
+
+
+def trunk(repr_dim: int, feature_dim: int) -> nn.Sequential:
+    return nn.Sequential(nn.Linear(repr_dim, feature_dim), nn.LayerNorm(feature_dim), nn.Tanh())
+
+
+class Actor(nn.Module):
+    """Deterministic policy head: features ``(B, repr_dim)`` -> mean action ``(B, A)`` in [-1, 1]."""
+
+    def __init__(self, repr_dim: int, action_dim: int, feature_dim: int, hidden_dim: int) -> None:
+        super().__init__()
+        self.trunk = trunk(repr_dim, feature_dim)
+        self.policy = mlp(feature_dim, hidden_dim, action_dim)
+        self.apply(orthogonal_init)
+
+    def forward(self, h: torch.Tensor) -> torch.Tensor:
+        return torch.tanh(self.policy(self.trunk(h)))
+
+
+class Critic(nn.Module):
+    """Twin Q: features ``(B, repr_dim)`` and actions ``(B, A)`` -> ``(q1, q2)``, each ``(B,)``."""
+
+    def __init__(self, repr_dim: int, action_dim: int, feature_dim: int, hidden_dim: int) -> None:
+        super().__init__()
+        self.trunk = trunk(repr_dim, feature_dim)
+        self.q1 = mlp(feature_dim + action_dim, hidden_dim, 1)
+        self.q2 = mlp(feature_dim + action_dim, hidden_dim, 1)
+        self.apply(orthogonal_init)
+
+    def forward(self, h: torch.Tensor, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        x = torch.cat([self.trunk(h), action.to(h.dtype)], dim=-1)
+        return self.q1(x).squeeze(-1), self.q2(x).squeeze(-1)
+
+
+def random_shift(x: torch.Tensor, pad: int, generator: torch.Generator | None = None) -> torch.Tensor:
+    """Random-shift augmentation: replicate-pad by ``pad``, crop back at a random offset.
+
+    Each sample of ``x`` ``(B, C, H, W)`` gets its own integer shift in ``[-pad, pad]`` on both
+    axes. Replicate padding followed by a crop equals indexing with clamped coordinates, so the
+    padded image is never built; the dtype (uint8 included) is kept.
+    """
+    if pad <= 0:
+        return x
+    b, c, h, w = x.shape
+    shifts = torch.randint(-pad, pad + 1, (b, 2), device=x.device, generator=generator)
+    rows = (torch.arange(h, device=x.device)[None] + shifts[:, 0:1]).clamp_(0, h - 1)  # (B, H)
+    cols = (torch.arange(w, device=x.device)[None] + shifts[:, 1:2]).clamp_(0, w - 1)  # (B, W)
+    x = torch.gather(x, 2, rows[:, None, :, None].expand(b, c, h, w))
+    return torch.gather(x, 3, cols[:, None, None, :].expand(b, c, h, w))
