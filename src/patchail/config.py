@@ -181,7 +181,13 @@ def coerce(key: str, raw: str) -> Any:
                 return False
             raise ValueError(raw)
         if kind in ("int", int):
-            return int(float(raw)) if re.fullmatch(r"[0-9.eE+-]+", raw) and float(raw).is_integer() else int(raw)
+            try:
+                return int(raw)
+            except ValueError:
+                value = float(raw)  # accepts 1e5
+                if not value.is_integer():
+                    raise
+                return int(value)
         if kind in ("float", float):
             return float(raw)
         return raw

@@ -48,10 +48,12 @@ class DrQV2Agent:
         self.cfg = cfg
         self.device = torch.device(cfg.device)
         self.action_dim = action_dim
-        self.encoder = Encoder(obs_shape[0], obs_shape[1], cfg.encoder_channels).to(self.device)
-        repr_dim = self.encoder.repr_dim
-        self.actor = Actor(repr_dim, action_dim, cfg.feature_dim, cfg.hidden_dim).to(self.device)
-        self.critic = Critic(repr_dim, action_dim, cfg.feature_dim, cfg.hidden_dim).to(self.device)
+        with torch.random.fork_rng(devices=[]):  # seeded initial weights, global RNG untouched
+            torch.manual_seed(cfg.seed)
+            self.encoder = Encoder(obs_shape[0], obs_shape[1], cfg.encoder_channels).to(self.device)
+            repr_dim = self.encoder.repr_dim
+            self.actor = Actor(repr_dim, action_dim, cfg.feature_dim, cfg.hidden_dim).to(self.device)
+            self.critic = Critic(repr_dim, action_dim, cfg.feature_dim, cfg.hidden_dim).to(self.device)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         # One Adam over encoder + critic equals separate ones: Adam is per-parameter.
         self.critic_opt = torch.optim.Adam(

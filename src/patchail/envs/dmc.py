@@ -6,6 +6,7 @@ from collections import deque
 from typing import Any
 
 import numpy as np
+import torch
 from gymnasium import spaces
 
 from patchail.envs.rendering import ensure_gl_backend
@@ -154,12 +155,13 @@ class DMCEnv:
     def get_rng_state(self) -> dict[str, Any]:
         """The task's random state (initial-state sampling), for exact resumption."""
         kind, keys, pos, has_gauss, cached = self._env.task.random.get_state()
-        return {"kind": kind, "keys": keys.copy(), "pos": int(pos),
+        # a tensor, not an ndarray: checkpoints load with torch.load(weights_only=True)
+        return {"kind": kind, "keys": torch.from_numpy(keys.astype(np.int64)), "pos": int(pos),
                 "has_gauss": int(has_gauss), "cached": float(cached)}
 
     def set_rng_state(self, state: dict[str, Any]) -> None:
         self._env.task.random.set_state(
-            (state["kind"], np.asarray(state["keys"], dtype=np.uint32), int(state["pos"]),
+            (state["kind"], np.asarray(state["keys"]).astype(np.uint32), int(state["pos"]),
              int(state["has_gauss"]), float(state["cached"]))
         )
 

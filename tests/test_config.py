@@ -1,0 +1,44 @@
+import pytest
+
+from patchail.config import PRESETS, ConfigError, coerce, make_config
+
+
+@pytest.mark.parametrize("preset", sorted(PRESETS))
+def test_presets_are_valid(preset):
+    make_config(preset)
+
+
+def test_paper_preset_matches_hyperparameter_table():
+    c = make_config("paper")
+    assert (c.replay_capacity, c.lr, c.gamma, c.nstep, c.frame_stack, c.action_repeat) == (150_000, 1e-4, 0.99, 3, 3, 2)
+    assert (c.batch_size, c.update_every_steps, c.critic_tau, c.feature_dim, c.hidden_dim) == (256, 2, 0.01, 50, 1024)
+    assert (c.exploration_steps, c.std_schedule, c.std_clip, c.aug_pad) == (2000, "linear(1.0,0.1,500000)", 0.3, 4)
+    assert c.image_size == 84 and not c.fast_render
+
+
+@pytest.mark.parametrize("key,value,msg", [
+    ("batch_size", 0, "'batch_size' must be > 0"),
+    ("gamma", 1.5, "'gamma'"),
+    ("precision", "fp16", "'precision'"),
+    ("std_schedule", "linear(1,2)", "'std_schedule'"),
+    ("device", "tpu", "'device'"),
+])
+def test_bad_values_name_the_key(key, value, msg):
+    with pytest.raises(ConfigError, match=msg):
+        make_config("smoke", **{key: value})
+
+
+def test_unknown_key_and_preset():
+    with pytest.raises(ConfigError, match="unknown config key 'batchsize'"):
+        make_config("smoke", batchsize=3)
+    with pytest.raises(ConfigError, match="unknown preset 'gpu'"):
+        make_config("gpu")
+
+
+def test_coerce_types():
+    assert coerce("batch_size", "64") == 64
+    assert coerce("frames", "1e5") == 100_000
+    assert coerce("lr", "3e-4") == 3e-4
+    assert coerce("fast_render", "true") is True
+    with pytest.raises(ConfigError, match="'batch_size' expects int"):
+        coerce("batch_size", "many")

@@ -1,0 +1,129 @@
+import numpy as np
+import pytest
+import torch
+
+from patchail.data import ReplayBuffer
+from replay_reference import ReferenceReplay
+
+
+def fill(buffers, episodes, rng, size=8, action_dim=2):
+    """Write the same synthetic episodes into every buffer. ``episodes``: list of (length, terminal)."""
+    index = 0
+    for length, terminal_end in episodes:
+        frame = np.full((3, size, size), index % 251, np.uint8)
+        for b in buffers:
+            b.add_first(frame if isinstance(b, ReferenceReplay) else np.concatenate([frame] * 3))
+        index += 1
+        for t in range(length):
+            frame = np.full((3, size, size), index % 251, np.uint8)
+            frame[0, 0, 0] = t % 256  # make frames of different steps distinguishable
+            action = rng.uniform(-1, 1, action_dim).astype(np.float32)
+            reward = float(rng.uniform(0, 1))
+            term = terminal_end and t == length - 1
+            for b in buffers:
+                if isinstance(b, ReferenceReplay):
+                    b.add(action, reward, frame, term)
+                else:
+                    b.add(action, reward, np.concatenate([frame] * 3), term)
+            index += 1
+
+
+def compare_all(buf, ref):
+    idx = np.arange(buf.oldest, buf._added)
+    valid = buf._valid(idx)
+    ref_valid = np.array([ref.valid(int(i)) for i in idx])
+    np.testing.assert_array_equal(valid, ref_valid)
+    idx = idx[valid]
+    assert len(idx) > 0
+    batch = buf.gather(idx, next_obs_1=True)
+    for row, i in enumerate(idx):
+        i = int(i)
+        reward, disc, last = ref.target(i)
+        np.testing.assert_array_equal(batch["obs"][row].numpy(), ref.stack(i)[0])
+        np.testing.assert_array_equal(batch["next_obs"][row].numpy(), ref.stack(last)[0])
+        np.testing.assert_array_equal(batch["next_obs_1"][row].numpy(), ref.stack(i + 1)[0])
+        np.testing.assert_array_equal(batch["action"][row].numpy(), ref.steps[i + 1]["action"])
+        assert batch["reward"][row].item() == pytest.approx(reward, rel=1e-5, abs=1e-6)
+        assert batch["discount"][row].item() == pytest.approx(disc, rel=1e-6)
+
+
+@pytest.mark.parametrize("nstep,frame_stack", [(3, 3), (1, 1), (5, 2)])
+def test_matches_reference_without_wrap(nstep, frame_stack):
+    rng = np.random.default_rng(0)
+    buf = ReplayBuffer(10_000, (3, 8, 8), 2, frame_stack=frame_stack, nstep=nstep, gamma=0.9)
+    ref = ReferenceReplay(10_000, frame_stack, nstep, 0.9)
+    # truncated episodes, terminal ones, one shorter than n, and a running episode at the end
+    fill([buf, ref], [(7, False), (4, True), (2, True), (1, False), (9, False)], rng)
+    compare_all(buf, ref)
+
+
+def test_matches_reference_after_wraparound():
+    rng = np.random.default_rng(1)
+    buf = ReplayBuffer(23, (3, 8, 8), 2, frame_stack=3, nstep=3, gamma=0.99)
+    ref = ReferenceReplay(23, 3, 3, 0.99)
+    fill([buf, ref], [(6, False), (5, True), (8, False), (7, True), (6, False), (3, False)], rng)
+    assert buf._added > buf.capacity
+    compare_all(buf, ref)
+
+
+def test_first_frame_repeats_like_reset():
+    buf = ReplayBuffer(100, (3, 4, 4), 1, frame_stack=3, nstep=3)
+    first = np.full((9, 4, 4), 7, np.uint8)
+    buf.add_first(first)
+    buf.add(np.zeros(1), 1.0, np.full((9, 4, 4), 9, np.uint8), False)
+    batch = buf.gather(np.array([0]))
+    np.testing.assert_array_equal(batch["obs"][0].numpy(), first)
+    # next obs at step 1 = [first, first, new]: the stack never reaches into the previous episode
+    assert batch["next_obs"][0, :6].eq(7).all() and batch["next_obs"][0, 6:].eq(9).all()
+
+
+def test_truncation_bootstraps_and_terminal_does_not():
+    buf = ReplayBuffer(100, (3, 4, 4), 1, frame_stack=1, nstep=3, gamma=0.5)
+    obs = np.zeros((3, 4, 4), np.uint8)
+    buf.add_first(obs)
+    buf.add(np.zeros(1), 1.0, obs, False)
+    buf.add(np.zeros(1), 2.0, obs, False)  # truncated here (time limit): no terminal flag
+    buf.add_first(obs)
+    buf.add(np.zeros(1), 4.0, obs, True)  # terminal
+    r, d, _ = buf.nstep_targets(np.array([0, 3]))
+    assert r.tolist() == [1.0 + 0.5 * 2.0, 4.0]
+    assert d.tolist() == [0.25, 0.0]
+
+
+def test_sampling_only_valid_and_uniform_shape():
+    rng = np.random.default_rng(2)
+    buf = ReplayBuffer(50, (3, 8, 8), 2, frame_stack=3, nstep=3, seed=3)
+    fill([buf], [(10, False)] * 8, rng)
+    idx = buf.sample_indices(2000)
+    assert buf._valid(idx).all()
+    batch = buf.sample(32, next_obs_1=True)
+    assert batch["obs"].shape == (32, 9, 8, 8) and batch["obs"].dtype == torch.uint8
+    assert batch["next_obs"].shape == batch["next_obs_1"].shape == (32, 9, 8, 8)
+    assert batch["reward"].shape == batch["discount"].shape == (32,)
+    assert batch["action"].shape == (32, 2)
+
+
+def test_empty_buffer_errors_clearly():
+    buf = ReplayBuffer(50, (3, 8, 8), 2)
+    with pytest.raises(RuntimeError, match="no complete transition"):
+        buf.sample(4)
+    with pytest.raises(RuntimeError, match="add_first"):
+        buf.add(np.zeros(2), 0.0, np.zeros((9, 8, 8), np.uint8), False)
+
+
+def test_memory_per_transition_at_84():
+    buf = ReplayBuffer(1000, (3, 84, 84), 12)  # quadruped has the largest action (12)
+    assert buf.bytes_per_transition() <= 21.5 * 1024
+    assert buf.bytes_per_transition() >= 3 * 84 * 84  # the frame itself is stored
+
+
+def test_state_dict_round_trip():
+    rng = np.random.default_rng(4)
+    a = ReplayBuffer(40, (3, 8, 8), 2, seed=5)
+    fill([a], [(9, False), (12, True), (30, False)], rng)
+    b = ReplayBuffer(40, (3, 8, 8), 2, seed=99)
+    b.load_state_dict(a.state_dict())
+    ia, ib = a.sample_indices(64), b.sample_indices(64)
+    np.testing.assert_array_equal(ia, ib)  # the sampler's RNG state travels too
+    for k, v in a.gather(ia).items():
+        assert torch.equal(v, b.gather(ib)[k]), k

@@ -1,0 +1,136 @@
+"""Real short runs of the trainer through the command line, in separate processes."""
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+from patchail.config import make_config
+from patchail.training import Trainer, load_checkpoint
+
+PATCHAIL = [sys.executable, "-m", "patchail.cli"]
+
+
+def rl(out, *extra, check=True):
+    cmd = PATCHAIL + ["rl", "--task", "cartpole_swingup", "--preset", "smoke", "--out", str(out),
+                      "--no-progress", *extra]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    if check:
+        assert proc.returncode == 0, proc.stderr
+    return proc
+
+
+def read_csv(path):
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def counters(out):
+    state = load_checkpoint(Path(out) / "checkpoint.pt")
+    c = state["counters"]
+    return {"step": c["step"], "frame": c["frame"], "episode": c["episode"],
+            "replay": int(state["replay"]["added"])}
+
+
+@pytest.fixture(scope="module")
+def finished_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("run") / "a"
+    rl(out, "--frames", "3000")
+    return out
+
+
+def test_run_directory_contract(finished_run):
+    out = finished_run
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg == make_config("smoke", frames=3000, task="cartpole_swingup").to_dict()
+    train = read_csv(out / "train.csv")
+    assert {"frame", "fps", "critic_loss", "actor_loss"} <= set(train[0])
+    assert all(float(r["fps"]) > 0 for r in train)
+    evals = read_csv(out / "eval.csv")
+    assert [int(r["frame"]) for r in evals] == [0, 1000, 2000, 3000]
+    assert all(0.0 <= float(r["return"]) <= 1000.0 for r in evals)
+    assert any(p.name.startswith("events.out.tfevents") for p in (out / "tb").iterdir())
+    assert counters(out) == {"step": 1500, "frame": 3000, "episode": 3, "replay": 1503}
+    # updates happened after the exploration steps: the critic loss is a number
+    assert float(train[-1]["critic_loss"]) == float(train[-1]["critic_loss"])
+
+
+def test_rerun_of_a_finished_run_does_no_work(finished_run):
+    before = read_csv(finished_run / "eval.csv")
+    proc = rl(finished_run, "--frames", "3000")
+    assert "done: 3000 frames" in proc.stdout
+    assert read_csv(finished_run / "eval.csv") == before
+
+
+def test_resume_after_sigkill_matches_uninterrupted(finished_run, tmp_path):
+    out = tmp_path / "b"
+    cmd = PATCHAIL + ["rl", "--task", "cartpole_swingup", "--preset", "smoke", "--frames", "3000",
+                      "--out", str(out), "--no-progress"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    ckpt = out / "checkpoint.pt"
+    deadline = time.time() + 300
+    while not ckpt.exists() or counters(out)["frame"] < 2000:
+        assert proc.poll() is None, "run ended before it could be killed"
+        assert time.time() < deadline
+        time.sleep(0.2)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert counters(out)["frame"] in (2000, 3000)
+    rl(out, "--frames", "3000")
+    assert counters(out) == counters(finished_run)
+    a, b = read_csv(finished_run / "eval.csv"), read_csv(out / "eval.csv")
+    assert [r["frame"] for r in a] == [r["frame"] for r in b]  # no duplicated or lost rows
+    # the restored networks, replay and RNG states make the continuation exact
+    assert [r["return"] for r in a] == [r["return"] for r in b]
+
+
+def test_other_config_in_same_out_is_refused(finished_run):
+    proc = rl(finished_run, "--set", "batch_size=8", check=False)
+    assert proc.returncode == 2
+    assert "different config" in proc.stderr and "batch_size: 16 -> 8" in proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
+def test_training_longer_continues_the_run(finished_run, tmp_path):
+    import shutil
+
+    out = tmp_path / "longer"
+    shutil.copytree(finished_run, out)
+    rl(out, "--frames", "4000")
+    assert counters(out)["frame"] == 4000
+    assert [int(r["frame"]) for r in read_csv(out / "eval.csv")] == [0, 1000, 2000, 3000, 4000]
+
+
+@pytest.mark.parametrize("args,message", [
+    (["--task", "cartpole_swingdown"], "unknown task 'cartpole_swingdown'; known tasks: cartpole_swingup"),
+    (["--task", "cartpole_swingup", "--set", "lr=-1"], "config key 'lr' must be > 0"),
+    (["--task", "cartpole_swingup", "--set", "nope=1"], "unknown config key 'nope'"),
+])
+def test_cli_errors_are_one_line(tmp_path, args, message):
+    proc = subprocess.run(PATCHAIL + ["rl", "--preset", "smoke", "--out", str(tmp_path / "x"), *args],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    assert message in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_corrupt_checkpoint_is_reported(tmp_path):
+    out = tmp_path / "c"
+    cfg = make_config("smoke", frames=1000)
+    Trainer(cfg, out, progress=False).close()
+    (out / "checkpoint.pt").write_bytes(b"not a checkpoint")
+    proc = rl(out, "--frames", "1000", check=False)
+    assert proc.returncode == 2 and "not a loadable checkpoint" in proc.stderr
+
+
+def test_checkpoint_holds_no_code(finished_run):
+    # weights_only loading succeeds, so the file holds only tensors and plain values
+    state = torch.load(finished_run / "checkpoint.pt", weights_only=True)
+    assert state["format"] == "patchail-checkpoint-1"
