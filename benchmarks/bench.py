@@ -1,0 +1,152 @@
+"""Speed and memory of the foundation pieces, measured in one run; prints a Markdown table.
+
+    .venv/bin/python benchmarks/bench.py            # full (about 10 minutes on 2 cores)
+    .venv/bin/python benchmarks/bench.py --quick    # fewer repetitions and tasks
+
+Columns are medians over repetitions. Ratios compare numbers measured in this same run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import resource
+import statistics
+import subprocess
+import sys
+import time
+
+import numpy as np
+import torch
+
+
+def timeit(fn, reps: int, warmup: int = 2) -> float:
+    """Median seconds per call."""
+    for _ in range(warmup):
+        fn()
+    times = []
+    for _ in range(reps):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return statistics.median(times)
+
+
+def env_fps(task: str, fast: bool, steps: int) -> float:
+    from patchail.envs import make_env
+
+    env = make_env(task, seed=0, fast_render=fast)
+    env.reset()
+    rng = np.random.default_rng(0)
+    frames = 0
+    t = time.perf_counter()
+    for _ in range(steps):
+        _, _, term, trunc, info = env.step(rng.uniform(-1, 1, env.action_space.shape))
+        frames += info["frames"]
+        if term or trunc:
+            env.reset()
+    fps = frames / (time.perf_counter() - t)
+    env.close()
+    return fps
+
+
+def fake_batch(bs: int, size: int, action_dim: int) -> dict[str, torch.Tensor]:
+    g = torch.Generator().manual_seed(0)
+    return {
+        "obs": torch.randint(0, 256, (bs, 9, size, size), generator=g, dtype=torch.uint8),
+        "next_obs": torch.randint(0, 256, (bs, 9, size, size), generator=g, dtype=torch.uint8),
+        "action": torch.rand(bs, action_dim, generator=g) * 2 - 1,
+        "reward": torch.rand(bs, generator=g),
+        "discount": torch.full((bs,), 0.97),
+    }
+
+
+def update_ms(preset: str, bs: int, precision: str, reps: int) -> float:
+    from patchail.agents import DrQV2Agent
+    from patchail.config import make_config
+
+    cfg = make_config(preset, batch_size=bs, precision=precision)
+    agent = DrQV2Agent((3 * cfg.frame_stack, cfg.image_size, cfg.image_size), 6, cfg)
+    batch = fake_batch(bs, cfg.image_size, 6)
+    return 1000 * timeit(lambda: agent.update(batch, 10_000), reps)
+
+
+def filled_replay(steps: int, size: int = 84):
+    from patchail.data import ReplayBuffer
+
+    buf = ReplayBuffer(150_000, (3, size, size), 6)
+    rng = np.random.default_rng(0)
+    obs = rng.integers(0, 256, (9, size, size), dtype=np.uint8)
+    for i in range(steps):
+        if i % 501 == 0:
+            buf.add_first(obs)
+        else:
+            buf.add(rng.uniform(-1, 1, 6), 0.5, obs, False)
+    return buf
+
+
+def import_without_env_vars() -> str:
+    env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM")}
+    code = "import patchail.envs, os; print(os.environ['MUJOCO_GL'])"
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    return f"ok (chose {out.stdout.strip()})" if out.returncode == 0 else f"FAILED: {out.stderr.strip()[-200:]}"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="fewer repetitions and tasks")
+    parser.add_argument("--json", help="also write the results to this JSON file")
+    args = parser.parse_args()
+    reps = 3 if args.quick else 10
+    env_steps = 100 if args.quick else 500
+    rows: list[tuple[str, str]] = []
+    results: dict[str, float | str] = {}
+
+    def put(name: str, value: float | str, fmt: str = "{:.1f}") -> None:
+        results[name] = value
+        rows.append((name, fmt.format(value) if isinstance(value, float) else str(value)))
+        print(f"  {name}: {rows[-1][1]}", file=sys.stderr, flush=True)
+
+    from patchail.envs import PAPER_TASKS
+
+    tasks = PAPER_TASKS[:2] if args.quick else PAPER_TASKS
+    for task in tasks:
+        for fast in (False, True):
+            put(f"env frames/s {task} ({'fast' if fast else 'default'} render, 84px)", env_fps(task, fast, env_steps))
+
+    upd = {}
+    for bs in (256, 64):
+        for precision in ("fp32", "bf16"):
+            upd[bs, precision] = update_ms("paper", bs, precision, reps)
+            put(f"DrQ-v2 update ms, paper nets, batch {bs}, {precision}", upd[bs, precision])
+        put(f"bf16 / fp32 update time, batch {bs}", upd[bs, "bf16"] / upd[bs, "fp32"], "{:.2f}x")
+    cpu_upd = update_ms("cpu", 128, "bf16", reps)
+    put("DrQ-v2 update ms, cpu preset (64px, batch 128, hidden 256, bf16)", cpu_upd)
+
+    buf = filled_replay(5_000 if args.quick else 20_000)
+    sample = 1000 * timeit(lambda: buf.sample(256), reps * 3)
+    sample_pair = 1000 * timeit(lambda: buf.sample(256, next_obs_1=True), reps * 3)
+    put("replay sample ms, batch 256, 84px", sample)
+    put("replay sample ms, batch 256, with 1-step next obs", sample_pair)
+    put("replay sample / bf16 update, batch 256", sample / upd[256, "bf16"], "{:.1%}")
+    put("replay sample / fp32 update, batch 256", sample / upd[256, "fp32"], "{:.1%}")
+    put("replay bytes per transition, 84px, 6-dim actions", buf.bytes_per_transition(), "{:.0f}")
+    put("replay GiB at paper capacity (150K steps)", buf.bytes_per_transition() * 150_000 / 2**30, "{:.2f}")
+    put("peak resident memory of this benchmark, MiB",
+        resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, "{:.0f}")
+    put("import patchail.envs with no environment variables", import_without_env_vars())
+
+    print(f"\nMachine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+          f"torch {torch.__version__}, {torch.get_num_threads()} threads, python {platform.python_version()}\n")
+    print("| measure | value |\n|---|---|")
+    for name, value in rows:
+        print(f"| {name} | {value} |")
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(results, fh, indent=2)
+
+
+if __name__ == "__main__":
+    main()
