@@ -123,3 +123,21 @@ def test_import_needs_no_environment_variables():
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "(9, 16, 16)"
     assert "Traceback" not in out.stderr
+
+
+def test_missing_gl_names_the_debian_packages(monkeypatch):
+    from patchail.envs import rendering
+
+    monkeypatch.delenv("MUJOCO_GL", raising=False)
+    monkeypatch.delitem(sys.modules, "mujoco")  # as on a first import
+    monkeypatch.setattr(rendering, "_can_load", lambda backend: False)
+    with pytest.raises(rendering.RenderingUnavailableError, match="apt-get install libegl1 .*libosmesa6"):
+        rendering.ensure_gl_backend()
+
+
+def test_mujoco_imported_first_gets_a_clear_error():
+    env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM")}
+    code = "import mujoco\nimport patchail.envs"
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
+    assert out.returncode != 0
+    assert "import patchail.envs first, or set MUJOCO_GL=egl" in out.stderr

@@ -77,12 +77,129 @@ def cmd_config(args) -> int:
     return 0
 
 
+def _expert_factory(task: str, expert_dir: Path):
+    """The expert saved by ``patchail expert`` in ``expert_dir``, as a ``factory(physics)``."""
+    import json
+
+    path = Path(expert_dir) / "expert.json"
+    if not path.is_file():
+        raise UsageError(f"{expert_dir}: no expert here (expected {path.name}); make one with `patchail expert`")
+    spec = json.loads(path.read_text())
+    if spec.get("task") != task:
+        raise UsageError(f"{path}: expert is for task {spec.get('task')!r}, not {task!r}")
+    if spec.get("kind") == "scripted-cartpole":
+        from patchail.experts import CartpoleSwingUpExpert, SwingUpParams
+
+        params = SwingUpParams(**{k: tuple(v) if isinstance(v, list) else v for k, v in spec["params"].items()})
+        return lambda physics: CartpoleSwingUpExpert(physics, params)
+    raise UsageError(f"{path}: unknown expert kind {spec.get('kind')!r}")
+
+
+def cmd_expert(args) -> int:
+    import json
+
+    from patchail.envs import split_task
+    from patchail.training.checkpoint import atomic_write_bytes
+
+    split_task(args.task)
+    out = args.out or Path("runs") / "experts" / args.task
+    if args.task != "cartpole_swingup":
+        raise UsageError(
+            f"no expert builder for {args.task!r} yet: only cartpole_swingup has one (a scripted "
+            "swing-up); train a pixel DrQ-v2 expert with `patchail rl` meanwhile")
+    from patchail.experts import CartpoleSwingUpExpert
+
+    spec = {"task": args.task, **CartpoleSwingUpExpert.describe_default()}
+    atomic_write_bytes(out / "expert.json", lambda fh: fh.write(json.dumps(spec, indent=2).encode() + b"\n"))
+    print(f"expert {spec['kind']} for {args.task} written to {out / 'expert.json'}")
+    return 0
+
+
+def cmd_demos_record(args) -> int:
+    from patchail.demos import record_demos, save_demos
+    from patchail.envs import split_task
+
+    split_task(args.task)
+    factory = _expert_factory(args.task, args.expert)
+
+    def progress(ep: int, ret: float, seconds: float) -> None:
+        print(f"episode {ep + 1}/{args.episodes}: return {ret:.1f} ({seconds:.1f} s)", file=sys.stderr)
+
+    demos = record_demos(args.task, factory, episodes=args.episodes, seed=args.seed, progress=progress)
+    save_demos(demos, args.out)
+    s = demos.summary()
+    print(f"{args.out}: {s['episodes']} episodes of {args.task}, return {s['return_mean']:.1f} ± {s['return_std']:.1f}")
+    return 0
+
+
+def _demo_path(args) -> Path:
+    from patchail.demos.bundled import bundled_demos_path
+
+    if args.file is None and args.task is None:
+        raise UsageError("give a demo FILE or --task T (the bundled demos of T)")
+    return bundled_demos_path(args.task) if args.file is None else Path(args.file)
+
+
+def cmd_demos_info(args) -> int:
+    import json
+
+    from patchail.demos import load_demos
+
+    demos = load_demos(_demo_path(args), task=args.task)
+    s = demos.summary()
+    if args.json:
+        print(json.dumps(s, indent=2))
+        return 0
+    print(f"{s['path']}\n  task {s['task']} ({s['kind']} demo, format v{s['format_version']}), camera {s['camera']}")
+    print(f"  {s['episodes']} episodes, return {s['return_mean']:.1f} ± {s['return_std']:.1f}, "
+          f"frames per episode {sorted(set(s['frames_per_episode']))}, actions: {'yes' if s['has_actions'] else 'no'}")
+    print(f"  expert {s['expert'].get('kind')}, seed {s['seed']}, versions {s['versions']}")
+    return 0
+
+
+def cmd_demos_view(args) -> int:
+    from patchail.demos import load_demos
+    from patchail.demos.view import write_view
+
+    demos = load_demos(_demo_path(args), task=args.task)
+    path = write_view(demos, args.out, episode=args.episode, image_size=args.image_size)
+    print(f"wrote {path}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="patchail", description="Visual imitation learning with patch rewards")
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("rl", help="train DrQ-v2 on the true reward")
     _add_run_args(p)
     p.set_defaults(func=cmd_rl)
+    p = sub.add_parser("expert", help="build an expert for a task from the true reward")
+    p.add_argument("--task", required=True)
+    p.add_argument("--out", type=Path, help="expert directory (default runs/experts/<task>)")
+    p.set_defaults(func=cmd_expert)
+
+    demos = sub.add_parser("demos", help="record, inspect and view demonstrations")
+    dsub = demos.add_subparsers(dest="demos_command", required=True)
+    p = dsub.add_parser("record", help="record expert trajectories to a demo file")
+    p.add_argument("--task", required=True)
+    p.add_argument("--expert", type=Path, required=True, help="directory written by `patchail expert`")
+    p.add_argument("--episodes", type=int, default=10)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", type=Path, required=True, help="demo file to write (.npz)")
+    p.set_defaults(func=cmd_demos_record)
+    for name, func, text in (("info", cmd_demos_info, "summarise a demo file"),
+                             ("view", cmd_demos_view, "write a PNG mosaic or an MP4/GIF of a demo")):
+        p = dsub.add_parser(name, help=text)
+        p.add_argument("file", nargs="?", help="demo file (or --task for the bundled demos)")
+        p.add_argument("--task", help="the bundled demos of this task (with FILE: the task it must be)")
+        if name == "info":
+            p.add_argument("--json", action="store_true", help="machine-readable output")
+        else:
+            p.add_argument("--out", type=Path, required=True, help=".png mosaic, or .mp4/.gif video")
+            p.add_argument("--episode", type=int, default=0, help="episode to show (default 0)")
+            p.add_argument("--image-size", type=int, default=84)
+        p.set_defaults(func=func)
+
     p = sub.add_parser("config", help="print a preset's resolved configuration with docs")
     p.add_argument("--preset", default="paper", choices=sorted(PRESETS))
     p.set_defaults(func=cmd_config)
@@ -92,6 +209,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    from patchail.demos import DemoFormatError
     from patchail.envs import RenderingUnavailableError, UnknownTaskError
     from patchail.training.checkpoint import CheckpointError
     from patchail.training.trainer import RunDirError
@@ -99,7 +217,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return args.func(args)
     except (ConfigError, UnknownTaskError, RunDirError, CheckpointError, RenderingUnavailableError,
-            UsageError) as exc:
+            DemoFormatError, UsageError) as exc:
         print(f"patchail {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import ctypes
 import ctypes.util
 import os
+import sys
 
 #: Debian packages that provide the backends, named in the error message.
 DEBIAN_GL_PACKAGES = "libegl1 libgl1 libgl1-mesa-dri libegl-mesa0 libosmesa6"
@@ -45,6 +46,10 @@ def ensure_gl_backend() -> str:
         RenderingUnavailableError: naming the Debian packages to install.
     """
     chosen = os.environ.get("MUJOCO_GL")
+    if not chosen and "mujoco" in sys.modules:
+        raise RenderingUnavailableError(
+            "mujoco was imported before patchail.envs with MUJOCO_GL unset, so it picked a windowed "
+            "OpenGL backend; import patchail.envs first, or set MUJOCO_GL=egl (or osmesa)")
     if not chosen:
         for backend in ("egl", "osmesa"):
             if _can_load(backend):

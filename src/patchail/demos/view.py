@@ -1,0 +1,80 @@
+"""Pictures of demonstrations for a person: a PNG mosaic of one episode, or an MP4/GIF video."""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import numpy as np
+
+from patchail.demos.format import Demos
+from patchail.training.checkpoint import atomic_write_bytes
+
+
+def episode_frames(demos: Demos, episode: int, image_size: int, every: int = 2) -> tuple[np.ndarray, np.ndarray]:
+    """``(frames (T, H, W, 3) uint8, rewards-so-far (T,))`` of one episode, one frame per ``every`` steps."""
+    if not 0 <= episode < demos.num_episodes:
+        raise ValueError(f"episode {episode} out of range: the file has {demos.num_episodes}")
+    step_sl = demos.episode_slices()[episode]
+    obs_sl = demos.episode_slices(1)[episode]
+    rewards = demos.rewards[step_sl] if demos.rewards is not None else np.zeros(step_sl.stop - step_sl.start)
+    cum = np.concatenate([[0.0], np.cumsum(rewards)])
+    if demos.kind == "states":
+        from patchail.envs import make_env
+
+        env = make_env(demos.task, image_size=image_size, camera=demos.meta.get("camera"))
+        idx = np.arange(0, obs_sl.stop - obs_sl.start, every)
+        frames = np.stack([env.render_state(demos.states[obs_sl.start + t]) for t in idx])
+        env.close()
+    else:
+        idx = np.arange(0, obs_sl.stop - obs_sl.start)
+        frames = demos.frames[obs_sl]
+    ratio = len(cum) / (obs_sl.stop - obs_sl.start)
+    return frames.transpose(0, 2, 3, 1), cum[np.minimum((idx * ratio).astype(int), len(cum) - 1)]
+
+
+def mosaic(frames: np.ndarray, labels: list[str], columns: int = 6):
+    """A PIL image: ``frames`` ``(N, H, W, 3)`` in a grid with a caption under each."""
+    from PIL import Image, ImageDraw
+
+    n, h, w, _ = frames.shape
+    rows = (n + columns - 1) // columns
+    cap = 14
+    canvas = Image.new("RGB", (columns * (w + 4) + 4, rows * (h + cap + 4) + 4), "white")
+    draw = ImageDraw.Draw(canvas)
+    for i, (frame, label) in enumerate(zip(frames, labels)):
+        x, y = 4 + (i % columns) * (w + 4), 4 + (i // columns) * (h + cap + 4)
+        canvas.paste(Image.fromarray(frame), (x, y))
+        draw.text((x, y + h + 1), label, fill="black")
+    return canvas
+
+
+def write_view(demos: Demos, out: str | Path, episode: int = 0, image_size: int = 84) -> Path:
+    """Write a mosaic (``.png``) or a video (``.mp4``, ``.gif``) of ``episode``, atomically."""
+    out = Path(out)
+    suffix = out.suffix.lower()
+    if suffix not in (".png", ".mp4", ".gif"):
+        raise ValueError(f"--out must end in .png, .mp4 or .gif, got {out.name!r}")
+    if suffix == ".png":
+        frames, cum = episode_frames(demos, episode, image_size, every=1)
+        pick = np.linspace(0, len(frames) - 1, 12).astype(int)
+        step_of = np.linspace(0, int(demos.episode_steps[episode]), len(frames)).astype(int)
+        labels = [f"t={step_of[i]} R={cum[i]:.0f}" for i in pick]
+        image = mosaic(frames[pick], labels)
+
+        def write(fh) -> None:
+            image.save(fh, format="PNG")
+    else:
+        import imageio.v3 as iio
+
+        frames, _ = episode_frames(demos, episode, image_size, every=2 if demos.kind == "states" else 1)
+
+        def write(fh) -> None:
+            buf = io.BytesIO()
+            if suffix == ".gif":
+                iio.imwrite(buf, frames, extension=".gif", duration=40, loop=0)
+            else:
+                iio.imwrite(buf, frames, extension=".mp4", fps=25, codec="libx264", macro_block_size=4)
+            fh.write(buf.getvalue())
+    atomic_write_bytes(out, write)
+    return out
