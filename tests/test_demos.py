@@ -188,3 +188,73 @@ def test_cli_expert_and_record(tmp_path):
     demos = load_demos(demo)
     assert demos.meta["expert"]["kind"] == "scripted-cartpole"
     assert demos.episode_returns()[0] > 0.9 * 859  # the paper's expert column for cartpole_swingup
+
+
+def _legacy_pickle(path, episodes=2, length=6, size=16, stack=3, with_trailing_action=True):
+    import pickle
+
+    rng = np.random.default_rng(0)
+    observations, states, actions, rewards = [], [], [], []
+    for _ in range(episodes):
+        frames = rng.integers(0, 256, (length + 1, 3, size, size), dtype=np.uint8)
+        stacks = [np.concatenate([frames[max(0, t - j)] for j in range(stack - 1, -1, -1)]) for t in range(length + 1)]
+        observations.append(np.stack(stacks))
+        n = length + 1 if with_trailing_action else length
+        states.append(rng.normal(size=(n, 5)))
+        actions.append(rng.uniform(-1, 1, (n, 2)).astype(np.float32))
+        rewards.append(rng.uniform(0, 1, n))
+    with open(path, "wb") as fh:
+        pickle.dump([observations, states, actions, rewards], fh)
+    return observations, actions, rewards
+
+
+def test_legacy_import_round_trip(tmp_path):
+    src = tmp_path / "expert_demos.pkl"
+    observations, actions, rewards = _legacy_pickle(src)
+    out = tmp_path / "imported.npz"
+    proc = subprocess.run([sys.executable, "-m", "patchail.cli", "demos", "import", str(src), "--task",
+                           "walker_walk", "--out", str(out)], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    demos = load_demos(out, task="walker_walk")
+    assert demos.kind == "pixels" and demos.num_episodes == 2 and list(demos.episode_steps) == [6, 6]
+    np.testing.assert_array_equal(demos.actions[:6], actions[0][:6])
+    buf = demo_replay(demos, image_size=16, action_repeat=2, frame_stack=3)
+    batch = buf.gather(np.arange(0, 6), next_obs_1=True)
+    np.testing.assert_array_equal(batch["obs"].numpy(), observations[0][:6])  # stacks rebuilt exactly
+    np.testing.assert_array_equal(batch["next_obs_1"].numpy(), observations[0][1:7])
+    with pytest.raises(DemoFormatError, match="recorded at 16px, action repeat 2; the learner asks for 32px"):
+        demo_replay(demos, image_size=32, action_repeat=2)
+
+
+def test_legacy_import_refuses_code(tmp_path):
+    import pickle
+
+    from patchail.demos.legacy import import_legacy_pickle
+
+    class Boom:
+        def __reduce__(self):
+            return (print, ("this must never run",))
+
+    bad = tmp_path / "evil.pkl"
+    bad.write_bytes(pickle.dumps([Boom(), [], [], []]))
+    with pytest.raises(DemoFormatError, match="refusing to load builtins.print"):
+        import_legacy_pickle(bad, "walker_walk")
+
+
+def test_state_expert_trains_resumes_and_records(tmp_path):
+    cli = [sys.executable, "-m", "patchail.cli"]
+    expert = tmp_path / "expert"
+    args = cli + ["expert", "--task", "walker_walk", "--kind", "state", "--frames", "2000", "--out", str(expert),
+                  "--set", "exploration_steps=300", "--set", "eval_every_frames=1000", "--set", "eval_episodes=1",
+                  "--set", "checkpoint_every_frames=1000", "--no-progress"]
+    out = subprocess.run(args, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr
+    assert json.loads((expert / "expert.json").read_text())["kind"] == "state-ddpg"
+    again = subprocess.run(args, capture_output=True, text=True, timeout=600)  # finished: resumes, no work
+    assert again.returncode == 0 and "trained for 2000 frames" in again.stdout
+    demo = tmp_path / "ww.npz"
+    out = subprocess.run(cli + ["demos", "record", "--task", "walker_walk", "--expert", str(expert),
+                                "--episodes", "1", "--out", str(demo)], capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr
+    demos = load_demos(demo, task="walker_walk")
+    assert demos.meta["expert"]["trained_frames"] == 2000 and demos.actions.shape == (1000, 6)

@@ -141,3 +141,13 @@ def test_mujoco_imported_first_gets_a_clear_error():
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
     assert out.returncode != 0
     assert "import patchail.envs first, or set MUJOCO_GL=egl" in out.stderr
+
+
+def test_state_observations_for_experts():
+    env = make_env("walker_walk", seed=0, obs_type="states")
+    obs, _ = env.reset()
+    assert obs.dtype == np.float32 and obs.shape == env.observation_space.shape == (24,)
+    obs2, reward, *_ = env.step(np.zeros(6))
+    assert obs2.shape == (24,) and not np.array_equal(obs, obs2)
+    with pytest.raises(ValueError, match="obs_type"):
+        make_env("walker_walk", obs_type="depth")

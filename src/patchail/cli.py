@@ -92,6 +92,11 @@ def _expert_factory(task: str, expert_dir: Path):
 
         params = SwingUpParams(**{k: tuple(v) if isinstance(v, list) else v for k, v in spec["params"].items()})
         return lambda physics: CartpoleSwingUpExpert(physics, params)
+    if spec.get("kind") == "state-ddpg":
+        from patchail.experts.policy import StatePolicyExpert
+
+        run = (Path(expert_dir) / spec.get("run", ".")).resolve()
+        return lambda physics: StatePolicyExpert(physics, run)
     raise UsageError(f"{path}: unknown expert kind {spec.get('kind')!r}")
 
 
@@ -103,13 +108,27 @@ def cmd_expert(args) -> int:
 
     split_task(args.task)
     out = args.out or Path("runs") / "experts" / args.task
-    if args.task != "cartpole_swingup":
-        raise UsageError(
-            f"no expert builder for {args.task!r} yet: only cartpole_swingup has one (a scripted "
-            "swing-up); train a pixel DrQ-v2 expert with `patchail rl` meanwhile")
-    from patchail.experts import CartpoleSwingUpExpert
+    kind = args.kind or ("scripted" if args.task == "cartpole_swingup" else "state")
+    if kind == "scripted":
+        if args.task != "cartpole_swingup":
+            raise UsageError(f"no scripted expert for {args.task!r} (only cartpole_swingup); use --kind state")
+        from patchail.experts import CartpoleSwingUpExpert
 
-    spec = {"task": args.task, **CartpoleSwingUpExpert.describe_default()}
+        spec = {"task": args.task, **CartpoleSwingUpExpert.describe_default()}
+    else:
+        from patchail.training.trainer import Trainer
+
+        overrides = _parse_sets(args.set)
+        if args.frames is not None:
+            overrides["frames"] = args.frames
+        cfg = make_config("state-expert", task=args.task, seed=args.seed, **overrides)
+        trainer = Trainer(cfg, out, progress=not args.no_progress)
+        try:
+            summary = trainer.run()
+        finally:
+            trainer.close()
+        print(f"state expert trained for {summary['frame']} frames, last eval return {summary['eval_return']:.1f}")
+        spec = {"task": args.task, "kind": "state-ddpg", "run": "."}
     atomic_write_bytes(out / "expert.json", lambda fh: fh.write(json.dumps(spec, indent=2).encode() + b"\n"))
     print(f"expert {spec['kind']} for {args.task} written to {out / 'expert.json'}")
     return 0
@@ -129,6 +148,20 @@ def cmd_demos_record(args) -> int:
     save_demos(demos, args.out)
     s = demos.summary()
     print(f"{args.out}: {s['episodes']} episodes of {args.task}, return {s['return_mean']:.1f} ± {s['return_std']:.1f}")
+    return 0
+
+
+def cmd_demos_import(args) -> int:
+    from patchail.demos import save_demos
+    from patchail.demos.legacy import import_legacy_pickle
+    from patchail.envs import split_task
+
+    split_task(args.task)
+    demos = import_legacy_pickle(args.file, args.task, action_repeat=args.action_repeat)
+    save_demos(demos, args.out)
+    s = demos.summary()
+    print(f"{args.out}: {s['episodes']} pixel episodes of {args.task} imported from {args.file}, "
+          f"return {s['return_mean']:.1f} ± {s['return_std']:.1f}")
     return 0
 
 
@@ -176,6 +209,13 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("expert", help="build an expert for a task from the true reward")
     p.add_argument("--task", required=True)
     p.add_argument("--out", type=Path, help="expert directory (default runs/experts/<task>)")
+    p.add_argument("--kind", choices=["scripted", "state"],
+                   help="scripted controller (cartpole_swingup only; its default) or state-based DDPG "
+                        "trained on the true reward (default elsewhere; resumable)")
+    p.add_argument("--frames", type=int, help="training frames of a state expert (default 2M)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a config key")
+    p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=cmd_expert)
 
     demos = sub.add_parser("demos", help="record, inspect and view demonstrations")
@@ -187,6 +227,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, required=True, help="demo file to write (.npz)")
     p.set_defaults(func=cmd_demos_record)
+    p = dsub.add_parser("import", help="import a legacy [observations, states, actions, rewards] pickle")
+    p.add_argument("file", type=Path)
+    p.add_argument("--task", required=True)
+    p.add_argument("--action-repeat", type=int, default=2, help="action repeat the pickle was recorded with")
+    p.add_argument("--out", type=Path, required=True)
+    p.set_defaults(func=cmd_demos_import)
     for name, func, text in (("info", cmd_demos_info, "summarise a demo file"),
                              ("view", cmd_demos_view, "write a PNG mosaic or an MP4/GIF of a demo")):
         p = dsub.add_parser(name, help=text)

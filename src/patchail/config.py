@@ -30,6 +30,7 @@ class Config:
     frame_stack: int = _f(3, "frames stacked into one observation")
     image_size: int = _f(84, "rendered image height = width, pixels")
     fast_render: bool = _f(False, "no shadows/reflections/multisampling (changes the images)")
+    obs_type: str = _f("pixels", "pixels, or states (low-dimensional observations; for experts)")
     # --- run
     seed: int = _f(0, "seed of every random source of the run")
     frames: int = _f(1_000_000, "total environment frames (physics control steps) to train for")
@@ -75,6 +76,8 @@ class Config:
             raise ConfigError(f"config key 'critic_tau' must be in (0, 1], got {self.critic_tau!r}")
         if self.lr <= 0:
             raise ConfigError(f"config key 'lr' must be > 0, got {self.lr!r}")
+        if self.obs_type not in ("pixels", "states"):
+            raise ConfigError(f"config key 'obs_type' must be pixels or states, got {self.obs_type!r}")
         if self.precision not in ("fp32", "bf16"):
             raise ConfigError(f"config key 'precision' must be fp32 or bf16, got {self.precision!r}")
         if not re.fullmatch(r"(cpu|cuda(:\d+)?)", self.device):
@@ -165,7 +168,28 @@ def _smoke() -> Config:
     )
 
 
-PRESETS = {"paper": _paper, "cpu": _cpu, "smoke": _smoke}
+def _state_expert() -> Config:
+    # DDPG (DrQ-v2 without the encoder) on low-dimensional states, to make experts cheaply on CPU.
+    return Config(
+        obs_type="states",
+        num_threads=1,  # small MLPs: one thread is fastest and leaves a core to other work
+        frames=2_000_000,
+        action_repeat=2,
+        batch_size=256,
+        hidden_dim=256,
+        lr=3e-4,
+        std_schedule="linear(1.0,0.1,100000)",
+        exploration_steps=2000,
+        update_every_steps=1,
+        replay_capacity=1_000_000,
+        eval_every_frames=20_000,
+        eval_episodes=5,
+        log_every_frames=10_000,
+        checkpoint_every_frames=50_000,
+    )
+
+
+PRESETS = {"paper": _paper, "cpu": _cpu, "smoke": _smoke, "state-expert": _state_expert}
 
 
 def coerce(key: str, raw: str) -> Any:

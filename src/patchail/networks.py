@@ -56,6 +56,17 @@ class Encoder(nn.Module):
         return self.forward_maps(obs).flatten(1)
 
 
+class IdentityEncoder(nn.Module):
+    """For state vectors ``(B, S)``: features are the state itself (``repr_dim = S``)."""
+
+    def __init__(self, state_dim: int) -> None:
+        super().__init__()
+        self.repr_dim = state_dim
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return obs.float()
+
+
 def scaled_first_conv(conv: nn.Conv2d, obs: torch.Tensor) -> torch.Tensor:
     """``conv(obs / 255 - 0.5)`` for pixel input, without materialising the scaled image.
 

@@ -16,7 +16,7 @@ import torch
 import torch.nn.functional as F
 
 from patchail.config import Config, parse_schedule
-from patchail.networks import Actor, Critic, Encoder, random_shift
+from patchail.networks import Actor, Critic, Encoder, IdentityEncoder, random_shift
 
 
 def sample_clipped(mean: torch.Tensor, std: float, clip: float, generator: torch.Generator) -> torch.Tensor:
@@ -36,7 +36,8 @@ class DrQV2Agent:
     ``metric_keys`` lists the keys of the dict returned by :meth:`update`.
 
     Args:
-        obs_shape: ``(3 * frame_stack, H, W)``.
+        obs_shape: ``(3 * frame_stack, H, W)`` pixels, or ``(S,)`` states (then the encoder is
+            the identity and there is no augmentation: DDPG on states, for experts).
         action_dim: action size ``A``.
         cfg: run configuration (learner fields are used).
     """
@@ -50,7 +51,10 @@ class DrQV2Agent:
         self.action_dim = action_dim
         with torch.random.fork_rng(devices=[]):  # seeded initial weights, global RNG untouched
             torch.manual_seed(cfg.seed)
-            self.encoder = Encoder(obs_shape[0], obs_shape[1], cfg.encoder_channels).to(self.device)
+            if len(obs_shape) == 1:
+                self.encoder = IdentityEncoder(obs_shape[0]).to(self.device)
+            else:
+                self.encoder = Encoder(obs_shape[0], obs_shape[1], cfg.encoder_channels).to(self.device)
             repr_dim = self.encoder.repr_dim
             self.actor = Actor(repr_dim, action_dim, cfg.feature_dim, cfg.hidden_dim).to(self.device)
             self.critic = Critic(repr_dim, action_dim, cfg.feature_dim, cfg.hidden_dim).to(self.device)
@@ -70,6 +74,8 @@ class DrQV2Agent:
         return contextlib.nullcontext()
 
     def augment(self, obs: torch.Tensor) -> torch.Tensor:
+        if obs.dim() != 4:
+            return obs
         return random_shift(obs, self.cfg.aug_pad, self.generator)
 
     def to_device(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:

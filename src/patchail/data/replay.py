@@ -28,23 +28,26 @@ class ReplayBuffer:
 
     Args:
         capacity: number of steps kept (one frame each); older steps are overwritten.
-        frame_shape: ``(C, H, W)`` of a single frame, e.g. ``(3, 84, 84)``.
+        frame_shape: ``(C, H, W)`` of a single frame, e.g. ``(3, 84, 84)``, or ``(S,)`` for
+            state vectors (with ``frame_stack=1``).
         action_dim: size of the action vector.
         frame_stack: frames per observation ``k``.
         nstep: horizon ``n`` of the returns.
         gamma: discount.
         seed: seed of the sampling generator.
+        dtype: storage dtype (uint8 pixels; float32 for state vectors).
     """
 
     def __init__(
         self,
         capacity: int,
-        frame_shape: tuple[int, int, int],
+        frame_shape: tuple[int, ...],
         action_dim: int,
         frame_stack: int = 3,
         nstep: int = 3,
         gamma: float = 0.99,
         seed: int = 0,
+        dtype=np.uint8,
     ) -> None:
         if capacity < frame_stack + nstep + 1:
             raise ValueError(f"capacity {capacity} is too small for frame_stack and nstep")
@@ -55,7 +58,7 @@ class ReplayBuffer:
         self.nstep = int(nstep)
         self.gamma = float(gamma)
         self.rng = np.random.default_rng(seed)
-        self._frames = np.zeros((self.capacity, *self.frame_shape), dtype=np.uint8)
+        self._frames = np.zeros((self.capacity, *self.frame_shape), dtype=dtype)
         self._frames_t = torch.from_numpy(self._frames)  # shares memory; fast parallel gather
         self._actions = np.zeros((self.capacity, self.action_dim), dtype=np.float32)
         self._rewards = np.zeros(self.capacity, dtype=np.float32)

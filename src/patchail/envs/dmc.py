@@ -64,6 +64,10 @@ class DMCEnv:
     steps just run), ``physics_rewards`` (``(k,)``) and ``frames`` (``k``), which is what demo
     recording needs to replay an episode exactly.
 
+    With ``obs_type="states"`` nothing is rendered: observations are the task's low-dimensional
+    observation vector (float32, ``(S,)``), for state-based experts. Images are still available
+    through :meth:`render_frame`.
+
     Args:
         fast_render: skip shadows, reflections and multisampling (about 10x faster in software
             rendering). This *changes the images*; keep it off for paper fidelity, and use the same
@@ -81,7 +85,12 @@ class DMCEnv:
         image_size: int = 84,
         camera: int | None = None,
         fast_render: bool = False,
+        obs_type: str = "pixels",
     ) -> None:
+        if obs_type not in ("pixels", "states"):
+            raise ValueError(f"obs_type must be 'pixels' or 'states', got {obs_type!r}")
+        if obs_type == "states":
+            frame_stack = 1
         if action_repeat < 1:
             raise ValueError(f"action_repeat must be >= 1, got {action_repeat}")
         if frame_stack < 1:
@@ -95,14 +104,18 @@ class DMCEnv:
         self.image_size = image_size
         self.camera = DEFAULT_CAMERA.get(domain, 0) if camera is None else camera
         self.fast_render = fast_render
+        self.obs_type = obs_type
         self._env = suite.load(domain, name, task_kwargs={"random": seed})
         spec = self._env.action_spec()
         self._low = spec.minimum.astype(np.float64)
         self._high = spec.maximum.astype(np.float64)
         self.action_space = spaces.Box(-1.0, 1.0, shape=spec.shape, dtype=np.float32, seed=seed)
-        self.observation_space = spaces.Box(
-            0, 255, shape=(3 * frame_stack, image_size, image_size), dtype=np.uint8
-        )
+        if obs_type == "pixels":
+            self.observation_space = spaces.Box(
+                0, 255, shape=(3 * frame_stack, image_size, image_size), dtype=np.uint8)
+        else:
+            size = sum(int(np.prod(v.shape)) for v in self._env.observation_spec().values())
+            self.observation_space = spaces.Box(-np.inf, np.inf, shape=(size,), dtype=np.float32)
         self._renderer: mujoco.Renderer | None = None
         self._frames: deque[np.ndarray] = deque(maxlen=frame_stack)
         self._done = True
@@ -134,7 +147,9 @@ class DMCEnv:
         """Gymnasium-style render: the current image as ``(H, W, 3)`` uint8."""
         return self.render_frame().transpose(1, 2, 0)
 
-    def _observation(self) -> np.ndarray:
+    def _observation(self, time_step=None) -> np.ndarray:
+        if self.obs_type == "states":
+            return flatten_observation(time_step.observation)
         return np.concatenate(list(self._frames), axis=0)
 
     # ------------------------------------------------------------------ state
@@ -171,15 +186,16 @@ class DMCEnv:
         if seed is not None:
             self._env.task.random.seed(seed)
             self.action_space.seed(seed)
-        self._env.reset()
+        ts = self._env.reset()
         self._done = False
-        frame = self.render_frame()
-        self._frames.clear()
-        for _ in range(self.frame_stack):
-            self._frames.append(frame)
+        if self.obs_type == "pixels":
+            frame = self.render_frame()
+            self._frames.clear()
+            for _ in range(self.frame_stack):
+                self._frames.append(frame)
         state = self.get_physics_state()
         info = {"physics_states": state[None], "physics_rewards": np.zeros(0), "frames": 0}
-        return self._observation(), info
+        return self._observation(ts), info
 
     def step(self, action: np.ndarray):
         """Run ``action_repeat`` control steps. Returns ``obs, reward, terminated, truncated, info``."""
@@ -200,18 +216,24 @@ class DMCEnv:
                 truncated = not terminated
                 break
         self._done = terminated or truncated
-        self._frames.append(self.render_frame())
+        if self.obs_type == "pixels":
+            self._frames.append(self.render_frame())
         info = {
             "physics_states": np.stack(states),
             "physics_rewards": np.asarray(rewards, dtype=np.float64),
             "frames": len(rewards),
         }
-        return self._observation(), float(sum(rewards)), terminated, truncated, info
+        return self._observation(ts), float(sum(rewards)), terminated, truncated, info
 
     def close(self) -> None:
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+
+
+def flatten_observation(observation: dict) -> np.ndarray:
+    """A dm_control observation dict -> one float32 vector (keys in spec order)."""
+    return np.concatenate([np.asarray(v, dtype=np.float32).reshape(-1) for v in observation.values()])
 
 
 def make_env(
@@ -222,7 +244,8 @@ def make_env(
     image_size: int = 84,
     camera: int | None = None,
     fast_render: bool = False,
+    obs_type: str = "pixels",
 ) -> DMCEnv:
-    """Build a pixel environment for ``task`` (see :class:`DMCEnv`)."""
+    """Build an environment for ``task`` (see :class:`DMCEnv`)."""
     return DMCEnv(task, seed=seed, action_repeat=action_repeat, frame_stack=frame_stack,
-                  image_size=image_size, camera=camera, fast_render=fast_render)
+                  image_size=image_size, camera=camera, fast_render=fast_render, obs_type=obs_type)

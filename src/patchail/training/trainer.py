@@ -81,15 +81,17 @@ class Trainer:
         if cfg.num_threads > 0:
             torch.set_num_threads(cfg.num_threads)
         env_kwargs = dict(action_repeat=cfg.action_repeat, frame_stack=cfg.frame_stack,
-                          image_size=cfg.image_size, fast_render=cfg.fast_render)
+                          image_size=cfg.image_size, fast_render=cfg.fast_render, obs_type=cfg.obs_type)
         self.env = make_env(cfg.task, seed=cfg.seed, **env_kwargs)
         self.eval_env = make_env(cfg.task, seed=cfg.seed + 10_000, **env_kwargs)
         obs_shape = self.env.observation_space.shape
         self.action_dim = self.env.action_space.shape[0]
         self.agent = self.make_agent(obs_shape)
-        self.replay = ReplayBuffer(cfg.replay_capacity, (3, cfg.image_size, cfg.image_size), self.action_dim,
-                                   frame_stack=cfg.frame_stack, nstep=cfg.nstep, gamma=cfg.gamma,
-                                   seed=cfg.seed + 1)
+        stack = self.env.frame_stack
+        frame_shape = (obs_shape[0] // stack, *obs_shape[1:])
+        self.replay = ReplayBuffer(cfg.replay_capacity, frame_shape, self.action_dim, frame_stack=stack,
+                                   nstep=cfg.nstep, gamma=cfg.gamma, seed=cfg.seed + 1,
+                                   dtype=self.env.observation_space.dtype)
         self.rng = np.random.default_rng(cfg.seed + 2)  # uniform exploration actions
         self.c = Counters()
         self.train_log = CSVLog(self.out / "train.csv")

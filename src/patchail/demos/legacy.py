@@ -1,0 +1,86 @@
+"""Import the legacy pickle layout of ROT / the official PatchAIL code into a pixels demo file.
+
+That layout is one pickle holding ``[observations, states, actions, rewards]``, each a list
+with one array per episode: observations ``(T, 3k, H, W)`` uint8 frame stacks (oldest frame
+first), low-dimensional states ``(T, S)``, actions ``(T, A)`` and rewards ``(T,)``.
+
+Pickles can run code when loaded, so this importer uses an unpickler that only reconstructs
+NumPy arrays and plain containers and refuses every other global.
+"""
+
+from __future__ import annotations
+
+import pickle
+import time
+from pathlib import Path
+
+import numpy as np
+
+from patchail.demos.format import FORMAT, FORMAT_VERSION, Demos, DemoFormatError
+
+_ALLOWED = {
+    ("numpy.core.multiarray", "_reconstruct"), ("numpy._core.multiarray", "_reconstruct"),
+    ("numpy", "ndarray"), ("numpy", "dtype"),
+    ("numpy.core.multiarray", "scalar"), ("numpy._core.multiarray", "scalar"),
+    ("builtins", "list"), ("builtins", "tuple"), ("builtins", "dict"),
+}
+
+
+class _ArrayOnlyUnpickler(pickle.Unpickler):
+    def find_class(self, module: str, name: str):
+        if (module, name) in _ALLOWED:
+            return super().find_class(module, name)
+        raise pickle.UnpicklingError(f"refusing to load {module}.{name} (only NumPy arrays are allowed)")
+
+
+def import_legacy_pickle(path: str | Path, task: str, action_repeat: int = 2) -> Demos:
+    """Read a legacy ``[observations, states, actions, rewards]`` pickle into a pixels demo.
+
+    Each episode's observations must have the first frame repeated in its first stack (as at a
+    reset); the newest frame of every stack is kept. Actions and rewards may have one entry per
+    observation (the last is then dropped, as it follows the final observation) or one fewer.
+    """
+    path = Path(path)
+    try:
+        with open(path, "rb") as fh:
+            data = _ArrayOnlyUnpickler(fh).load()
+    except FileNotFoundError:
+        raise DemoFormatError(f"{path}: no such file") from None
+    except (pickle.UnpicklingError, EOFError, AttributeError, ValueError, TypeError, ImportError) as exc:
+        raise DemoFormatError(f"{path}: not a legacy demo pickle ({exc})") from None
+    if not isinstance(data, (list, tuple)) or len(data) != 4:
+        raise DemoFormatError(f"{path}: expected [observations, states, actions, rewards], "
+                              f"got a {type(data).__name__} of length {len(data) if hasattr(data, '__len__') else '?'}")
+    observations, _states, actions, rewards = data
+    if not (len(observations) == len(actions) == len(rewards)) or len(observations) == 0:
+        raise DemoFormatError(f"{path}: observations, actions and rewards have different episode counts "
+                              f"({len(observations)}, {len(actions)}, {len(rewards)})")
+    frames, steps, acts, rews = [], [], [], []
+    stack = None
+    for ep, (obs, act, rew) in enumerate(zip(observations, actions, rewards)):
+        obs, act, rew = np.asarray(obs), np.asarray(act, np.float32), np.asarray(rew, np.float64).reshape(-1)
+        if obs.ndim != 4 or obs.dtype != np.uint8 or obs.shape[1] % 3:
+            raise DemoFormatError(f"{path}: episode {ep}: observations must be (T, 3k, H, W) uint8, got "
+                                  f"{obs.shape} {obs.dtype}")
+        k = obs.shape[1] // 3
+        stack = k if stack is None else stack
+        n = len(obs) - 1
+        if len(act) == len(obs):
+            act, rew = act[:-1], rew[:-1]
+        if len(act) != n or len(rew) != n:
+            raise DemoFormatError(f"{path}: episode {ep}: {len(obs)} observations but {len(act)} actions and "
+                                  f"{len(rew)} rewards")
+        frames.append(obs[:, -3:])
+        steps.append(n)
+        acts.append(np.clip(act.reshape(n, -1), -1.0, 1.0))
+        rews.append(rew)
+    size = int(frames[0].shape[-1])
+    meta = {
+        "format": FORMAT, "format_version": FORMAT_VERSION, "kind": "pixels", "task": task,
+        "camera": None, "expert": {"kind": "legacy-pickle", "source": path.name},
+        "seed": None, "image_size": size, "action_repeat": int(action_repeat), "frame_stack": int(stack),
+        "returns": [float(r.sum()) for r in rews],
+        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }
+    return Demos(meta=meta, episode_steps=np.asarray(steps, np.int64), frames=np.concatenate(frames),
+                 actions=np.concatenate(acts), rewards=np.concatenate(rews), path=str(path))
