@@ -136,7 +136,7 @@ def _cpu() -> Config:
         precision="bf16",
         batch_size=128,
         hidden_dim=256,
-        lr=5e-4,
+        lr=1e-3,
         std_schedule="linear(1.0,0.1,5000)",
         exploration_steps=500,
         update_every_steps=1,

@@ -26,8 +26,9 @@ def orthogonal_init(module: nn.Module) -> None:
 
 
 def to_unit_range(obs: torch.Tensor) -> torch.Tensor:
-    """uint8 pixels (or floats in [0, 255]) -> floats in [-0.5, 0.5]."""
-    return obs.float() / 255.0 - 0.5
+    """uint8 pixels (or floats in [0, 255]) -> floats in [-0.5, 0.5] (float dtypes are kept)."""
+    x = obs if obs.is_floating_point() else obs.float()
+    return x / 255.0 - 0.5
 
 
 class Encoder(nn.Module):

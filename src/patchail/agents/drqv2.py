@@ -180,4 +180,4 @@ class DrQV2Agent:
         self.critic_target.load_state_dict(state["critic_target"])
         self.critic_opt.load_state_dict(state["critic_opt"])
         self.actor_opt.load_state_dict(state["actor_opt"])
-        self.generator.set_state(state["generator"])
+        self.generator.set_state(state["generator"].cpu())  # RNG states are CPU byte tensors

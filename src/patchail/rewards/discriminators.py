@@ -1,0 +1,144 @@
+"""Discriminators: the patch discriminator of PatchAIL and the two encoder-based baselines.
+
+:class:`PatchDiscriminator` is the paper's 4-layer fully convolutional network (appendix,
+"Baseline Architectures"): layers ``[kernel, channels, stride, padding]`` =
+``[k, 32, 2, 1], [k, 64, 1, 1], [k, 128, 1, 1], [k, 1, 1, 1]`` with LeakyReLU(0.2) between them
+and no MLP. On 84x84 inputs with ``k = 4`` it outputs 39x39 patch logits, each seeing a 22x22
+pixel receptive field. The Atari variant uses stride 2 in the second layer too (19x19 patches,
+receptive field 34). ``kernel_size=1`` is the paper's pixel-level ablation: all strides 1 and no
+padding, so each of the 84x84 outputs sees exactly one pixel.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from patchail.networks import Encoder, mlp, to_unit_range
+
+
+@dataclass(frozen=True)
+class ConvSpec:
+    kernel: int
+    stride: int
+    padding: int
+
+
+def patch_layers(kernel_size: int = 4, variant: str = "dmc") -> list[ConvSpec]:
+    """The conv geometry of the patch discriminator for a kernel size and domain."""
+    if variant not in ("dmc", "atari"):
+        raise ValueError(f"variant must be 'dmc' or 'atari', got {variant!r}")
+    if kernel_size < 1:
+        raise ValueError(f"kernel_size must be >= 1, got {kernel_size}")
+    if kernel_size == 1:
+        return [ConvSpec(1, 1, 0)] * 4
+    strides = (2, 1, 1, 1) if variant == "dmc" else (2, 2, 1, 1)
+    return [ConvSpec(kernel_size, s, 1) for s in strides]
+
+
+@dataclass(frozen=True)
+class PatchGeometry:
+    """Output grid and receptive field of a conv stack on a square image.
+
+    ``patch_box(i, j)`` is the pixel box ``(top, left, bottom, right)`` (exclusive ends, clipped
+    to the image) that output ``(i, j)`` sees.
+    """
+
+    image_size: int
+    grid: int  # P: the output is P x P
+    receptive_field: int
+    jump: int  # pixels between neighbouring outputs
+    offset: int  # pixel coordinate (may be negative: padding) of output 0's first input
+
+    def patch_box(self, i: int, j: int) -> tuple[int, int, int, int]:
+        top, left = i * self.jump - self.offset, j * self.jump - self.offset
+        clip = lambda v: max(0, min(self.image_size, v))  # noqa: E731
+        return clip(top), clip(left), clip(top + self.receptive_field), clip(left + self.receptive_field)
+
+
+def conv_geometry(layers: list[ConvSpec], image_size: int) -> PatchGeometry:
+    """Grid size ``P`` and receptive field of ``layers`` applied to ``image_size`` pixels."""
+    size, rf, jump, offset = image_size, 1, 1, 0
+    for layer in layers:
+        size = (size + 2 * layer.padding - layer.kernel) // layer.stride + 1
+        rf += (layer.kernel - 1) * jump
+        offset += layer.padding * jump
+        jump *= layer.stride
+        if size < 1:
+            raise ValueError(f"image_size {image_size} is too small for these layers")
+    return PatchGeometry(image_size, size, rf, jump, offset)
+
+
+class PatchDiscriminator(nn.Module):
+    """Patch discriminator: ``(B, C, H, W)`` uint8 or float pixels -> patch logits ``(B, P, P)``.
+
+    ``C`` is ``6 * frame_stack`` for ``(s, s')`` pairs stacked on channels (18 at frame stack 3)
+    or ``3 * frame_stack`` for single observations. Pixels in ``[0, 255]`` are scaled to
+    ``[-0.5, 0.5]``; :meth:`logits_from_scaled` takes already scaled input (gradient penalty).
+    """
+
+    def __init__(self, in_channels: int, kernel_size: int = 4, variant: str = "dmc",
+                 channels: tuple[int, int, int] = (32, 64, 128)) -> None:
+        super().__init__()
+        self.in_channels = in_channels
+        self.kernel_size = kernel_size
+        self.variant = variant
+        self.layers = patch_layers(kernel_size, variant)
+        widths = (in_channels, *channels, 1)
+        mods: list[nn.Module] = []
+        for n, (spec, c_in, c_out) in enumerate(zip(self.layers, widths[:-1], widths[1:])):
+            mods.append(nn.Conv2d(c_in, c_out, spec.kernel, spec.stride, spec.padding))
+            if n < len(self.layers) - 1:
+                mods.append(nn.LeakyReLU(0.2))
+        self.net = nn.Sequential(*mods)
+
+    def geometry(self, image_size: int) -> PatchGeometry:
+        return conv_geometry(self.layers, image_size)
+
+    def logits_from_scaled(self, x: torch.Tensor) -> torch.Tensor:
+        """Patch logits ``(B, P, P)`` from input already in ``[-0.5, 0.5]``."""
+        return self.net(x).squeeze(1)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.logits_from_scaled(to_unit_range(x))
+
+    def feature_maps(self, x: torch.Tensor) -> list[torch.Tensor]:
+        """Activations after each LeakyReLU, for attention maps."""
+        out, h = [], to_unit_range(x)
+        for mod in self.net:
+            h = mod(h)
+            if isinstance(mod, nn.LeakyReLU):
+                out.append(h)
+        return out
+
+
+def patch_grid(discriminator: PatchDiscriminator, image_size: int) -> tuple[int, int]:
+    """``(P, receptive_field)`` of ``discriminator`` on ``image_size`` x ``image_size`` inputs."""
+    geo = discriminator.geometry(image_size)
+    return geo.grid, geo.receptive_field
+
+
+class LatentDiscriminator(nn.Module):
+    """Scalar discriminator on encoder features: a 3-layer MLP, ``(B, D)`` -> logits ``(B,)``.
+
+    Shared-encoder AIL feeds it the critic encoder's features *detached* (the discriminator must
+    not train the encoder); independent-encoder AIL gives it an :class:`Encoder` of its own.
+    """
+
+    def __init__(self, in_dim: int, hidden_dim: int, encoder: Encoder | None = None, pair: bool = True) -> None:
+        super().__init__()
+        self.encoder = encoder
+        self.pair = pair
+        self.head = mlp(in_dim * (2 if pair else 1), hidden_dim, 1)
+
+    def forward_features(self, h: torch.Tensor, h_next: torch.Tensor | None = None) -> torch.Tensor:
+        x = torch.cat([h, h_next], dim=-1) if self.pair else h
+        return self.head(x).squeeze(-1)
+
+    def forward(self, obs: torch.Tensor, next_obs: torch.Tensor | None = None) -> torch.Tensor:
+        """Pixels through the own encoder (independent-encoder AIL only)."""
+        if self.encoder is None:
+            raise RuntimeError("this discriminator has no encoder; call forward_features with features")
+        return self.forward_features(self.encoder(obs), None if next_obs is None else self.encoder(next_obs))

@@ -1,0 +1,160 @@
+"""The equations of PatchAIL (section 3), one function each.
+
+Equation numbers follow their order in the paper: Eq. 4 the patch loss, Eq. 5 the aggregated
+reward, Eq. 6 the similarity to the nearest expert sample, Eq. 7 the simplified similarity,
+Eq. 8 its KL instance, Eq. 9 PatchAIL-W and Eq. 10 PatchAIL-B. ``z`` denotes patch *logits*
+``(B, P, P)``; ``D = sigmoid(z)``.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+REWARD_KINDS = ("airl", "gail", "logd")
+AGGREGATIONS = ("mean", "max", "min", "median")
+SIMILARITY_MODES = ("mean", "nearest")
+
+
+def patch_discriminator_loss(expert_logits: torch.Tensor, agent_logits: torch.Tensor) -> torch.Tensor:
+    """Eq. 4: ``-E_E[log D] - E_pi[log(1 - D)]``, binary cross-entropy on *every* patch.
+
+    Args:
+        expert_logits: ``(B_E, P, P)`` (or ``(B_E,)`` for scalar discriminators), label 1.
+        agent_logits: ``(B, P, P)`` (or ``(B,)``), label 0.
+    Returns:
+        scalar: each expectation averages over patches and samples.
+    """
+    expert = F.binary_cross_entropy_with_logits(expert_logits, torch.ones_like(expert_logits))
+    agent = F.binary_cross_entropy_with_logits(agent_logits, torch.zeros_like(agent_logits))
+    return expert + agent
+
+
+def gradient_penalty(discriminator, expert_x: torch.Tensor, agent_x: torch.Tensor, coef: float = 10.0,
+                     alpha: torch.Tensor | None = None, generator: torch.Generator | None = None,
+                     one_sided: bool = True) -> torch.Tensor:
+    """Gradient penalty on per-sample interpolates (Gulrajani et al.), one-sided by default:
+
+    ``coef * E[max(0, ||grad_x mean(z(x_hat))||_2 - 1)^2]`` (``one_sided=False``: ``(||.|| - 1)^2``)
+    with ``x_hat = alpha * x_E + (1 - alpha) * x_pi`` and one ``alpha ~ U(0, 1)`` per sample. For a
+    :class:`PatchDiscriminator` the interpolation and gradient are in its network input space,
+    pixels scaled to ``[-0.5, 0.5]``; any other callable gets the inputs as given (features for a
+    latent discriminator). For a patch output the gradient is that of the *mean* of the sample's
+    patch logits (for a scalar output, of the logit); the norm is over the sample's whole input
+    (``(C, H, W)`` for pixels); the penalties are averaged over the batch.
+
+    Args:
+        discriminator: a :class:`PatchDiscriminator`, or a callable from inputs to logits
+            ``(B, P, P)`` / ``(B,)``.
+        expert_x, agent_x: ``(B, ...)`` inputs of the same shape.
+        alpha: optional ``(B,)`` interpolation weights (for tests).
+    Returns:
+        scalar penalty.
+
+    Deviations, both measured on bundled expert vs random cartpole frames (tests/test_rewards.py):
+    the paper leaves open how a patch output enters the penalty; the gradient of the *sum* of the
+    P*P logits would give each patch a 1/P^2 share of the bound, the mean treats a patch and a
+    scalar discriminator alike. The two-sided form at coefficient 10 collapsed the discriminator to
+    near-constant logits (ranking AUC 0.31), and applied on raw [0, 255] pixels instead it forced
+    huge gradients and the patch loss rose; the one-sided form bounds the slope without forcing it
+    and separated the two sets (AUC 1.0).
+    """
+    from patchail.networks import to_unit_range
+
+    forward = getattr(discriminator, "logits_from_scaled", None)
+    if forward is not None:
+        e, a = to_unit_range(expert_x), to_unit_range(agent_x)
+    else:
+        forward = discriminator
+        e = expert_x if expert_x.is_floating_point() else expert_x.float()
+        a = agent_x if agent_x.is_floating_point() else agent_x.float()
+    if alpha is None:
+        alpha = torch.rand(e.shape[0], device=e.device, generator=generator)
+    alpha = alpha.view(-1, *([1] * (e.dim() - 1))).to(e.dtype)
+    x_hat = (alpha * e + (1 - alpha) * a).requires_grad_(True)
+    out = forward(x_hat).float()
+    per_sample = out.flatten(1).mean(1) if out.dim() > 1 else out  # (B,)
+    (grad,) = torch.autograd.grad(per_sample.sum(), x_hat, create_graph=True)
+    excess = grad.flatten(1).norm(2, dim=1) - 1.0
+    if one_sided:
+        excess = excess.clamp_min(0.0)
+    return coef * (excess ** 2).mean()
+
+
+def reward_from_logits(logits: torch.Tensor, kind: str = "airl") -> torch.Tensor:
+    """The transform ``h`` of section 3.2, elementwise on logits ``z`` (any shape).
+
+    * ``airl``: ``log D - log(1 - D) = z`` (AIRL/DAC; the paper's choice),
+    * ``gail``: ``-log(1 - D) = softplus(z)``,
+    * ``logd``: ``log D = -softplus(-z)``.
+    Computed from logits for numerical stability.
+    """
+    if kind == "airl":
+        return logits
+    if kind == "gail":
+        return F.softplus(logits)
+    if kind == "logd":
+        return -F.softplus(-logits)
+    raise ValueError(f"reward kind must be one of {REWARD_KINDS}, got {kind!r}")
+
+
+def aggregate_patch_rewards(rewards: torch.Tensor, how: str = "mean") -> torch.Tensor:
+    """Eq. 5's ``Aggr``: patch rewards ``(B, P, P)`` -> one scalar per sample ``(B,)``.
+
+    ``median`` is the lower median for an even number of patches (``torch.median``).
+    """
+    flat = rewards.flatten(1)
+    if how == "mean":
+        return flat.mean(1)
+    if how == "max":
+        return flat.max(1).values
+    if how == "min":
+        return flat.min(1).values
+    if how == "median":
+        return flat.median(1).values
+    raise ValueError(f"aggregation must be one of {AGGREGATIONS}, got {how!r}")
+
+
+def patch_distribution(logits: torch.Tensor) -> torch.Tensor:
+    """``Delta(z) = sigmoid(z) / sum sigmoid(z)`` over each sample's patches: ``(B, P, P)`` -> same."""
+    d = torch.sigmoid(logits.float())
+    return d / d.flatten(1).sum(1).view(-1, *([1] * (d.dim() - 1)))
+
+
+def _kl(p: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
+    """``KL(p || q)`` over the last two dims, broadcasting leading dims."""
+    tiny = torch.finfo(p.dtype).tiny
+    return (p * (torch.log(p.clamp_min(tiny)) - torch.log(q.clamp_min(tiny)))).flatten(-2).sum(-1)
+
+
+def patch_similarity(agent_logits: torch.Tensor, expert_logits: torch.Tensor, mode: str = "mean") -> torch.Tensor:
+    """Similarity of agent samples to the expert's patch-reward distribution, ``(B,)`` in (0, 1].
+
+    * ``mean`` - Eq. 7 with the KL of Eq. 8: ``exp(-KL(Delta(z) || q))`` where
+      ``q = normalize(mean over expert samples of sigmoid(z_E))``.
+    * ``nearest`` - Eq. 6: ``exp(-min_e KL(Delta(z) || Delta(z_e)))`` over the expert pool.
+
+    Args:
+        agent_logits: ``(B, P, P)``.
+        expert_logits: ``(E, P, P)``, the expert pool.
+    """
+    p = patch_distribution(agent_logits)
+    if mode == "mean":
+        mean_d = torch.sigmoid(expert_logits.float()).mean(0, keepdim=True)
+        q = mean_d / mean_d.sum()
+        return torch.exp(-_kl(p, q))
+    if mode == "nearest":
+        qe = patch_distribution(expert_logits)  # (E, P, P)
+        kl = _kl(p[:, None], qe[None])  # (B, E)
+        return torch.exp(-kl.min(1).values)
+    raise ValueError(f"similarity mode must be one of {SIMILARITY_MODES}, got {mode!r}")
+
+
+def patchail_w_reward(similarity: torch.Tensor, aggregated: torch.Tensor, lam: float = 1.3) -> torch.Tensor:
+    """Eq. 9 (PatchAIL-W): ``lambda * Sim * Aggr(h(D))``, all ``(B,)``."""
+    return lam * similarity * aggregated
+
+
+def patchail_b_reward(similarity: torch.Tensor, aggregated: torch.Tensor, lam: float = 0.5) -> torch.Tensor:
+    """Eq. 10 (PatchAIL-B): ``lambda * Sim + Aggr(h(D))``, all ``(B,)``."""
+    return lam * similarity + aggregated

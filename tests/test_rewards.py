@@ -1,0 +1,209 @@
+"""The paper's equations against hand-computed values on tiny tensors."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+import patchail
+from patchail.rewards import (LatentDiscriminator, PatchDiscriminator, aggregate_patch_rewards, gradient_penalty,
+                              patch_discriminator_loss, patch_distribution, patch_grid, patch_similarity,
+                              patchail_b_reward, patchail_w_reward, reward_from_logits)
+
+
+@pytest.mark.parametrize("kernel,patches,rf", [(4, 39, 22), (2, 46, 8), (3, 42, 15), (5, 35, 29), (8, 25, 50), (1, 84, 1)])
+def test_patch_grid_and_receptive_field_match_paper(kernel, patches, rf):
+    disc = PatchDiscriminator(18, kernel_size=kernel)
+    assert patch_grid(disc, 84) == (patches, rf)
+    out = disc(torch.zeros(2, 18, 84, 84, dtype=torch.uint8))
+    assert out.shape == (2, patches, patches)
+
+
+def test_atari_variant():
+    disc = PatchDiscriminator(8, variant="atari")
+    assert patch_grid(disc, 84) == (19, 34)
+    assert disc(torch.zeros(1, 8, 84, 84)).shape == (1, 19, 19)
+
+
+def test_patch_box_is_the_true_receptive_field():
+    # Perturb one pixel: exactly the patches whose box contains it change.
+    torch.manual_seed(0)
+    disc = PatchDiscriminator(3, kernel_size=4).double()
+    geo = disc.geometry(32)
+    x = torch.rand(1, 3, 32, 32, dtype=torch.float64) * 255
+    base = disc(x)[0]
+    y = x.clone()
+    y[0, :, 17, 9] += 50.0
+    changed = (disc(y)[0] - base).abs() > 0
+    expected = torch.zeros_like(changed)
+    for i in range(geo.grid):
+        for j in range(geo.grid):
+            top, left, bottom, right = geo.patch_box(i, j)
+            expected[i, j] = top <= 17 < bottom and left <= 9 < right
+    assert torch.equal(changed, expected)
+
+
+def test_public_api_is_top_level():
+    assert patchail.PatchDiscriminator is PatchDiscriminator
+    assert patchail.patch_grid is patch_grid and patchail.gradient_penalty is gradient_penalty
+    with pytest.raises(AttributeError):
+        patchail.not_a_thing  # noqa: B018
+
+
+def test_eq4_patch_loss_by_hand():
+    ze = torch.tensor([[[0.0, 2.0]]])  # (1, 1, 2)
+    za = torch.tensor([[[-1.0, 1.0]]])
+    sig = lambda v: 1 / (1 + math.exp(-v))  # noqa: E731
+    expert = -(math.log(sig(0.0)) + math.log(sig(2.0))) / 2
+    agent = -(math.log(1 - sig(-1.0)) + math.log(1 - sig(1.0))) / 2
+    assert patch_discriminator_loss(ze, za).item() == pytest.approx(expert + agent, rel=1e-6)
+
+
+def test_reward_transforms_by_hand():
+    z = torch.tensor([-2.0, 0.0, 3.0])
+    d = torch.sigmoid(z)
+    torch.testing.assert_close(reward_from_logits(z, "airl"), torch.log(d) - torch.log(1 - d))
+    torch.testing.assert_close(reward_from_logits(z, "gail"), -torch.log(1 - d))
+    torch.testing.assert_close(reward_from_logits(z, "logd"), torch.log(d))
+    with pytest.raises(ValueError, match="reward kind"):
+        reward_from_logits(z, "wasserstein")
+
+
+def test_aggregations_by_hand():
+    r = torch.tensor([[[1.0, 5.0, 2.0], [0.0, 3.0, 4.0], [9.0, -1.0, 6.0]]])
+    assert aggregate_patch_rewards(r, "mean").item() == pytest.approx(29 / 9)
+    assert aggregate_patch_rewards(r, "max").item() == 9.0
+    assert aggregate_patch_rewards(r, "min").item() == -1.0
+    assert aggregate_patch_rewards(r, "median").item() == 3.0
+    assert aggregate_patch_rewards(torch.zeros(4, 5, 5)).shape == (4,)
+
+
+def test_patch_distribution_sums_to_one():
+    z = torch.randn(3, 5, 5)
+    d = patch_distribution(z)
+    torch.testing.assert_close(d.flatten(1).sum(1), torch.ones(3))
+    torch.testing.assert_close(d[0], torch.sigmoid(z[0]) / torch.sigmoid(z[0]).sum())
+
+
+def test_similarity_mean_by_hand():
+    za = torch.tensor([[[0.0, 1.0]]])
+    ze = torch.tensor([[[2.0, -1.0]], [[0.0, 0.0]]])
+    p = torch.sigmoid(za[0, 0]) / torch.sigmoid(za[0, 0]).sum()
+    m = torch.sigmoid(ze).mean(0)[0]
+    q = m / m.sum()
+    kl = (p * torch.log(p / q)).sum()
+    assert patch_similarity(za, ze, "mean").item() == pytest.approx(math.exp(-kl.item()), rel=1e-6)
+
+
+def test_similarity_nearest_by_hand():
+    za = torch.tensor([[[0.0, 1.0]]])
+    ze = torch.tensor([[[2.0, -1.0]], [[0.0, 1.1]]])
+    p = torch.sigmoid(za[0, 0]) / torch.sigmoid(za[0, 0]).sum()
+    kls = []
+    for e in ze:
+        q = torch.sigmoid(e[0]) / torch.sigmoid(e[0]).sum()
+        kls.append((p * torch.log(p / q)).sum().item())
+    assert patch_similarity(za, ze, "nearest").item() == pytest.approx(math.exp(-min(kls)), rel=1e-6)
+
+
+def test_similarity_is_one_iff_distributions_match():
+    z = torch.randn(4, 6, 6)
+    torch.testing.assert_close(patch_similarity(z[:1], z[:1].repeat(3, 1, 1), "mean"), torch.ones(1))
+    torch.testing.assert_close(patch_similarity(z, z, "nearest"), torch.ones(4))
+    other = patch_similarity(z, torch.randn(5, 6, 6) * 3, "mean")
+    assert (other < 1).all() and (other > 0).all()
+
+
+def test_eq9_eq10_by_hand():
+    sim, agg = torch.tensor([0.5, 1.0]), torch.tensor([2.0, -1.0])
+    torch.testing.assert_close(patchail_w_reward(sim, agg, lam=1.3), torch.tensor([1.3, -1.3]))
+    torch.testing.assert_close(patchail_b_reward(sim, agg, lam=0.5), torch.tensor([2.25, -0.5]))
+
+
+def test_gradient_penalty_linear_discriminator_by_hand():
+    # For z(x) = sum(w * x) on a 1-patch output, grad = w everywhere: penalty = coef (||w|| - 1)^2,
+    # whatever the interpolation weights.
+    w = torch.full((1, 2, 2), 0.75)
+    disc = lambda x: (x * w).flatten(1).sum(1).view(-1, 1, 1)  # noqa: E731
+    e = torch.full((3, 1, 2, 2), 200.0)
+    a = torch.zeros(3, 1, 2, 2)
+    gp = gradient_penalty(disc, e, a, coef=10.0, one_sided=False)
+    assert gp.item() == pytest.approx(10.0 * (w.norm().item() - 1.0) ** 2, rel=1e-6)  # ||w|| = 1.5
+    assert gradient_penalty(disc, e, a, coef=10.0).item() == pytest.approx(10.0 * 0.5 ** 2, rel=1e-6)
+    small = lambda x: (x * 0.25).flatten(1).sum(1)  # noqa: E731  (||grad|| = 0.5 < 1)
+    assert gradient_penalty(small, e, a).item() == 0.0
+    assert gradient_penalty(small, e, a, one_sided=False).item() == pytest.approx(10.0 * 0.25, rel=1e-6)
+
+
+def test_gradient_penalty_is_per_sample():
+    torch.manual_seed(0)
+    disc = PatchDiscriminator(6, kernel_size=4)
+    e = torch.randint(0, 256, (4, 6, 16, 16), dtype=torch.uint8)
+    a = torch.randint(0, 256, (4, 6, 16, 16), dtype=torch.uint8)
+    alpha = torch.rand(4)
+    batch = gradient_penalty(disc, e, a, alpha=alpha, one_sided=False)
+    singles = [gradient_penalty(disc, e[i:i + 1], a[i:i + 1], alpha=alpha[i:i + 1], one_sided=False)
+               for i in range(4)]
+    assert batch.item() == pytest.approx(torch.stack(singles).mean().item(), rel=1e-5)
+    batch.backward()  # differentiable w.r.t. the discriminator's weights
+    # every weight gets a gradient (biases of the last layer do not move input gradients)
+    assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in disc.parameters() if p.dim() > 1)
+
+
+def test_latent_discriminator_shapes():
+    disc = LatentDiscriminator(10, 16, pair=True)
+    assert disc.forward_features(torch.zeros(5, 10), torch.zeros(5, 10)).shape == (5,)
+    with pytest.raises(RuntimeError, match="no encoder"):
+        disc(torch.zeros(5, 9, 8, 8))
+
+
+def test_patch_discriminator_tells_expert_from_random_frames(tmp_path):
+    from patchail.demos import demo_replay, load_demos
+    from patchail.demos.bundled import bundled_demos_path
+    from patchail.envs import make_env
+    from patchail.networks import random_shift
+
+    torch.manual_seed(0)
+    size, repeat = 32, 2
+    expert = demo_replay(load_demos(bundled_demos_path("cartpole_swingup")), image_size=size, action_repeat=repeat,
+                         fast_render=True, cache_dir=tmp_path, check=False)
+    env = make_env("cartpole_swingup", seed=5, image_size=size, action_repeat=repeat, fast_render=True)
+    rng = np.random.default_rng(0)
+    obs, _ = env.reset()
+    pairs = []
+    for _ in range(600):
+        nxt, _, term, trunc, _ = env.step(rng.uniform(-1, 1, 1))
+        pairs.append(np.concatenate([obs, nxt]))
+        obs = env.reset()[0] if term or trunc else nxt
+    random_pairs = torch.from_numpy(np.stack(pairs))
+    train_r, test_r = random_pairs[:500], random_pairs[500:]
+
+    def expert_pairs(n):
+        b = expert.sample(n, next_obs_1=True)
+        return torch.cat([b["obs"], b["next_obs_1"]], dim=1)
+
+    disc = PatchDiscriminator(18, kernel_size=4)
+    opt = torch.optim.Adam(disc.parameters(), lr=3e-4)
+    bce = []
+    for step in range(300):
+        e = random_shift(expert_pairs(32), 2)
+        a = random_shift(train_r[torch.randint(0, 500, (32,))], 2)
+        loss = patch_discriminator_loss(disc(e), disc(a))
+        total = loss + gradient_penalty(disc, e, a)
+        opt.zero_grad()
+        total.backward()
+        opt.step()
+        bce.append(loss.item())
+    # Eq. 4 falls (slowly: background patches look alike in both sets and stay near log 4)
+    assert np.mean(bce[-20:]) < np.mean(bce[:20])
+    # Expert episodes start hanging down like random ones; judge the balancing phase (agent steps
+    # 250..499 of each 500-step episode), which no random policy reaches.
+    late = np.concatenate([np.arange(250, 500) + ep * 501 for ep in range(10)])
+    b = expert.gather(np.random.default_rng(1).choice(late, 200, replace=False), next_obs_1=True)
+    with torch.no_grad():
+        r_expert = aggregate_patch_rewards(disc(torch.cat([b["obs"], b["next_obs_1"]], 1)))
+        r_random = aggregate_patch_rewards(disc(test_r))  # held-out random-policy pairs
+    # ranking: the probability that an expert pair is rewarded above a random one (AUC)
+    auc = (r_expert[:, None] > r_random[None, :]).float().mean().item()
+    assert auc > 0.9, (auc, r_expert.mean().item(), r_random.mean().item())
