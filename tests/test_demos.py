@@ -258,3 +258,11 @@ def test_state_expert_trains_resumes_and_records(tmp_path):
     assert out.returncode == 0, out.stderr
     demos = load_demos(demo, task="walker_walk")
     assert demos.meta["expert"]["trained_frames"] == 2000 and demos.actions.shape == (1000, 6)
+
+
+def test_view_errors_are_one_line(tmp_path):
+    cli = [sys.executable, "-m", "patchail.cli", "demos", "view", "--task", "cartpole_swingup"]
+    for extra, message in ((["--out", str(tmp_path / "a.jpg")], "must end in .png, .mp4 or .gif"),
+                           (["--out", str(tmp_path / "a.png"), "--episode", "99"], "episode 99 out of range")):
+        out = subprocess.run(cli + extra, capture_output=True, text=True, timeout=120)
+        assert out.returncode == 2 and message in out.stderr and "Traceback" not in out.stderr

@@ -134,3 +134,30 @@ def test_checkpoint_holds_no_code(finished_run):
     # weights_only loading succeeds, so the file holds only tensors and plain values
     state = torch.load(finished_run / "checkpoint.pt", weights_only=True)
     assert state["format"] == "patchail-checkpoint-1"
+
+
+def test_large_seeds_evaluate(tmp_path):
+    trainer = Trainer(make_config("smoke", seed=5000, frames=1000), tmp_path / "s", progress=False)
+    try:
+        assert trainer.evaluate()["episodes"] == 1
+    finally:
+        trainer.close()
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="checks the CPU-only error")
+def test_cuda_without_gpu_is_one_line_and_writes_nothing(tmp_path):
+    out = tmp_path / "g"
+    proc = rl(out, "--device", "cuda", check=False)
+    assert proc.returncode == 2 and "no CUDA device" in proc.stderr and "Traceback" not in proc.stderr
+    assert not (out / "config.json").exists()
+    rl(out, "--frames", "500")  # the corrected command is not refused as "a different config"
+
+
+def test_checkpoint_config_is_checked_on_resume(finished_run, tmp_path):
+    import shutil
+
+    out = tmp_path / "lost"
+    shutil.copytree(finished_run, out)
+    (out / "config.json").unlink()
+    proc = rl(out, "--frames", "3000", "--set", "gamma=0.9", check=False)
+    assert proc.returncode == 2 and "gamma: 0.99 -> 0.9" in proc.stderr

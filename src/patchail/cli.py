@@ -84,9 +84,13 @@ def _expert_factory(task: str, expert_dir: Path):
     path = Path(expert_dir) / "expert.json"
     if not path.is_file():
         raise UsageError(f"{expert_dir}: no expert here (expected {path.name}); make one with `patchail expert`")
-    spec = json.loads(path.read_text())
-    if spec.get("task") != task:
-        raise UsageError(f"{path}: expert is for task {spec.get('task')!r}, not {task!r}")
+    try:
+        spec = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise UsageError(f"{path}: not a valid expert description ({exc})") from None
+    if not isinstance(spec, dict) or spec.get("task") != task:
+        raise UsageError(f"{path}: expert is for task {spec.get('task') if isinstance(spec, dict) else None!r}, "
+                         f"not {task!r}")
     if spec.get("kind") == "scripted-cartpole":
         from patchail.experts import CartpoleSwingUpExpert, SwingUpParams
 
@@ -255,15 +259,23 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    from patchail.demos import DemoFormatError
-    from patchail.envs import RenderingUnavailableError, UnknownTaskError
+    # Error classes come from modules that import no simulator, so even a machine without
+    # OpenGL gets the one-line error rather than a traceback from importing patchail.envs.
+    from patchail.demos.format import DemoFormatError
+    from patchail.envs.rendering import RenderingUnavailableError
     from patchail.training.checkpoint import CheckpointError
-    from patchail.training.trainer import RunDirError
 
     try:
+        from patchail.envs.dmc import UnknownTaskError
+        from patchail.training.trainer import RunDirError
+
+        known: tuple = (UnknownTaskError, RunDirError)
+    except RenderingUnavailableError as exc:
+        print(f"patchail {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    try:
         return args.func(args)
-    except (ConfigError, UnknownTaskError, RunDirError, CheckpointError, RenderingUnavailableError,
-            DemoFormatError, UsageError) as exc:
+    except (ConfigError, CheckpointError, RenderingUnavailableError, DemoFormatError, UsageError, *known) as exc:
         print(f"patchail {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

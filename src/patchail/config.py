@@ -70,6 +70,11 @@ class Config:
         for key in ["exploration_steps", "eval_episodes", "aug_pad", "num_threads", "seed"]:
             if getattr(self, key) < 0:
                 raise ConfigError(f"config key {key!r} must be >= 0, got {getattr(self, key)!r}")
+        if self.obs_type == "pixels" and self.image_size < 15:
+            raise ConfigError(f"config key 'image_size' must be >= 15 for the pixel encoder, got {self.image_size}")
+        if self.replay_capacity < self.frame_stack + self.nstep + 1:
+            raise ConfigError(f"config key 'replay_capacity' must be >= frame_stack + nstep + 1, "
+                              f"got {self.replay_capacity}")
         if not 0.0 < self.gamma <= 1.0:
             raise ConfigError(f"config key 'gamma' must be in (0, 1], got {self.gamma!r}")
         if not 0.0 < self.critic_tau <= 1.0:

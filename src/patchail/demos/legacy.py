@@ -38,7 +38,10 @@ def import_legacy_pickle(path: str | Path, task: str, action_repeat: int = 2) ->
 
     Each episode's observations must have the first frame repeated in its first stack (as at a
     reset); the newest frame of every stack is kept. Actions and rewards may have one entry per
-    observation (the last is then dropped, as it follows the final observation) or one fewer.
+    transition, or one per observation. In the second case the layout is read as "what led to
+    this observation" (dm_env time steps, with a zero action and reward at the reset) when the
+    first action is all zeros and the first reward is 0, and those first entries are dropped;
+    otherwise the last entries (after the final observation) are dropped.
     """
     path = Path(path)
     try:
@@ -65,8 +68,9 @@ def import_legacy_pickle(path: str | Path, task: str, action_repeat: int = 2) ->
         k = obs.shape[1] // 3
         stack = k if stack is None else stack
         n = len(obs) - 1
-        if len(act) == len(obs):
-            act, rew = act[:-1], rew[:-1]
+        if len(act) == len(obs) and len(rew) == len(obs):
+            arrival = not np.any(act[0]) and rew[0] == 0.0
+            act, rew = (act[1:], rew[1:]) if arrival else (act[:-1], rew[:-1])
         if len(act) != n or len(rew) != n:
             raise DemoFormatError(f"{path}: episode {ep}: {len(obs)} observations but {len(act)} actions and "
                                   f"{len(rew)} rewards")

@@ -7,14 +7,14 @@ from pathlib import Path
 
 import numpy as np
 
-from patchail.demos.format import Demos
+from patchail.demos.format import Demos, DemoFormatError
 from patchail.training.checkpoint import atomic_write_bytes
 
 
 def episode_frames(demos: Demos, episode: int, image_size: int, every: int = 2) -> tuple[np.ndarray, np.ndarray]:
     """``(frames (T, H, W, 3) uint8, rewards-so-far (T,))`` of one episode, one frame per ``every`` steps."""
     if not 0 <= episode < demos.num_episodes:
-        raise ValueError(f"episode {episode} out of range: the file has {demos.num_episodes}")
+        raise DemoFormatError(f"{demos.path}: episode {episode} out of range: the file has {demos.num_episodes}")
     step_sl = demos.episode_slices()[episode]
     obs_sl = demos.episode_slices(1)[episode]
     rewards = demos.rewards[step_sl] if demos.rewards is not None else np.zeros(step_sl.stop - step_sl.start)
@@ -54,7 +54,7 @@ def write_view(demos: Demos, out: str | Path, episode: int = 0, image_size: int 
     out = Path(out)
     suffix = out.suffix.lower()
     if suffix not in (".png", ".mp4", ".gif"):
-        raise ValueError(f"--out must end in .png, .mp4 or .gif, got {out.name!r}")
+        raise DemoFormatError(f"{out}: --out must end in .png, .mp4 or .gif")
     if suffix == ".png":
         frames, cum = episode_frames(demos, episode, image_size, every=1)
         pick = np.linspace(0, len(frames) - 1, 12).astype(int)

@@ -50,24 +50,32 @@ class Counters:
     last_eval_return: float = float("nan")
 
 
-def prepare_run_dir(cfg: Config, out: Path) -> None:
-    """Create ``out`` or check that the run it holds has a compatible configuration."""
-    out.mkdir(parents=True, exist_ok=True)
+def check_compatible(cfg: Config, old: dict[str, Any], where: str) -> None:
+    """Raise :class:`RunDirError` if ``old`` (a config dict) differs from ``cfg`` beyond ``frames``."""
+    new_d = cfg.to_dict()
+    diff = sorted(k for k in new_d if new_d[k] != old.get(k) and k not in RESUMABLE_CHANGES)
+    if diff:
+        pairs = ", ".join(f"{k}: {old.get(k)!r} -> {new_d[k]!r}" for k in diff)
+        raise RunDirError(f"{where} holds a run with a different config ({pairs}); "
+                          "use another --out or the same settings")
+
+
+def check_run_dir(cfg: Config, out: Path) -> None:
+    """Check that the run ``out`` may hold (if any) has a compatible configuration."""
     path = out / "config.json"
     if path.exists():
         try:
             old = config_from_dict(json.loads(path.read_text()))
         except (json.JSONDecodeError, ConfigError, TypeError) as exc:
             raise RunDirError(f"{path}: unreadable config ({exc})") from None
-        new_d, old_d = cfg.to_dict(), old.to_dict()
-        diff = sorted(k for k in new_d if new_d[k] != old_d[k] and k not in RESUMABLE_CHANGES)
-        if diff:
-            pairs = ", ".join(f"{k}: {old_d[k]!r} -> {new_d[k]!r}" for k in diff)
-            raise RunDirError(f"--out {out} holds a run with a different config ({pairs}); "
-                              "use another --out or the same settings")
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(cfg.to_dict(), indent=2, sort_keys=True) + "\n")
-    tmp.replace(path)
+        check_compatible(cfg, old.to_dict(), f"--out {out}")
+
+
+def write_config(cfg: Config, out: Path) -> None:
+    from patchail.training.checkpoint import atomic_write_bytes
+
+    text = json.dumps(cfg.to_dict(), indent=2, sort_keys=True) + "\n"
+    atomic_write_bytes(out / "config.json", lambda fh: fh.write(text.encode()))
 
 
 class Trainer:
@@ -77,7 +85,10 @@ class Trainer:
         self.cfg = cfg.validate()
         self.out = Path(out)
         self.progress = progress
-        prepare_run_dir(self.cfg, self.out)
+        check_run_dir(self.cfg, self.out)
+        if cfg.device.startswith("cuda") and not torch.cuda.is_available():
+            raise ConfigError("config key 'device' is cuda but torch sees no CUDA device "
+                              f"(torch {torch.__version__}); use --device cpu or a CUDA build of torch")
         if cfg.num_threads > 0:
             torch.set_num_threads(cfg.num_threads)
         env_kwargs = dict(action_repeat=cfg.action_repeat, frame_stack=cfg.frame_stack,
@@ -97,8 +108,10 @@ class Trainer:
         self.train_log = CSVLog(self.out / "train.csv")
         self.eval_log = CSVLog(self.out / "eval.csv")
         self._tb = None
+        self._purge_step: int | None = None  # on resume: drop TensorBoard events newer than the checkpoint
         self._metric_sums: dict[str, torch.Tensor] = {}
         self._metric_count = 0
+        write_config(self.cfg, self.out)  # only once everything was built from it
 
     def make_agent(self, obs_shape):
         return DrQV2Agent(obs_shape, self.action_dim, self.cfg)
@@ -125,7 +138,9 @@ class Trainer:
     def try_resume(self) -> bool:
         if not self.checkpoint_path.exists():
             return False
-        state = load_checkpoint(self.checkpoint_path, map_location=self.cfg.device)
+        # on the CPU: replay and RNG states are host data; modules copy to their device themselves
+        state = load_checkpoint(self.checkpoint_path, map_location="cpu")
+        check_compatible(self.cfg, state.get("config", {}), f"checkpoint {self.checkpoint_path}")
         self.agent.load_state_dict(state["agent"])
         self.replay.load_state_dict(state["replay"])
         self.rng.bit_generator.state = state["rng"]
@@ -133,6 +148,7 @@ class Trainer:
         self.c = Counters(**state["counters"])
         self.train_log.truncate_after(self.c.frame)
         self.eval_log.truncate_after(self.c.frame)
+        self._purge_step = self.c.frame + 1
         return True
 
     # ------------------------------------------------------------------ logging
@@ -141,7 +157,7 @@ class Trainer:
         if self._tb is None:
             from torch.utils.tensorboard import SummaryWriter
 
-            self._tb = SummaryWriter(str(self.out / "tb"), purge_step=self.c.frame or None)
+            self._tb = SummaryWriter(str(self.out / "tb"), purge_step=self._purge_step)
         return self._tb
 
     def _accumulate(self, metrics: dict[str, torch.Tensor]) -> None:
@@ -169,7 +185,8 @@ class Trainer:
         returns = []
         self.agent.train(False)
         for ep in range(self.cfg.eval_episodes):
-            obs, _ = self.eval_env.reset(seed=self.cfg.seed * 1_000_003 + self.c.frame + ep)
+            seed = int(np.random.SeedSequence([self.cfg.seed, self.c.frame, ep]).generate_state(1)[0])
+            obs, _ = self.eval_env.reset(seed=seed)
             total, done = 0.0, False
             while not done:
                 action = self.agent.act(obs, self.c.step, eval_mode=True)
@@ -207,14 +224,15 @@ class Trainer:
         episode_return, last_return = 0.0, float("nan")
         obs = None
         try:
+            if self.c.frame == 0 and self.c.next_eval == 0:
+                self.evaluate()
+                self.c.next_eval = cfg.eval_every_frames
+            every = cfg.eval_every_frames
             while self.c.frame < cfg.frames:
                 if obs is None:
                     obs, _ = self.env.reset()
                     self.replay.add_first(obs)
                     episode_return = 0.0
-                if self.c.frame >= self.c.next_eval:
-                    self.evaluate()
-                    self.c.next_eval += cfg.eval_every_frames
                 if self.c.step < cfg.exploration_steps:
                     action = self.rng.uniform(-1.0, 1.0, self.action_dim).astype(np.float32)
                 else:
@@ -233,6 +251,9 @@ class Trainer:
                     self._log_train(fps, last_return)
                     log_t, log_frame = now, self.c.frame
                     self.c.next_log += cfg.log_every_frames
+                if self.c.frame >= self.c.next_eval or self.c.frame >= cfg.frames:
+                    self.evaluate()  # before any checkpoint at this frame, so a resume never repeats it
+                    self.c.next_eval = (self.c.frame // every + 1) * every
                 if bar is not None:
                     bar.update(info["frames"])
                     if self.c.step % 50 == 0:
@@ -244,10 +265,8 @@ class Trainer:
                     if self.c.frame >= self.c.next_checkpoint or self.c.frame >= cfg.frames:
                         self.c.next_checkpoint = self.c.frame + cfg.checkpoint_every_frames
                         self.save()
-            if self.c.next_eval - cfg.eval_every_frames < self.c.frame or not self.eval_log.rows():
-                self.evaluate()
-                self.c.next_eval = self.c.frame + cfg.eval_every_frames
-                self.save()
+            if self.c.frame >= cfg.frames and obs is not None:
+                self.save()  # the budget ended mid-episode: keep the final state
         finally:
             if bar is not None:
                 bar.close()

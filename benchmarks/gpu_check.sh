@@ -1,0 +1,36 @@
+#!/usr/bin/env bash
+# The prepared GPU check (run through the device tool when a GPU is lent; never part of the tests).
+# It installs the package into a scratch venv that inherits the machine's CUDA torch, then:
+#   1. runs the agent/replay/reward unit tests with CUDA available,
+#   2. a short `patchail rl` run with --device cuda (bf16 and fp32),
+#   3. the DrQ-v2 update timings on the GPU.
+# Usage on the GPU machine: bash benchmarks/gpu_check.sh  (writes to $OUT when set)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+OUT=${OUT:-/tmp/gpu_check}
+mkdir -p "$OUT"
+export MUJOCO_GL=${MUJOCO_GL:-egl} PYTHONUNBUFFERED=1
+python3 -m venv --system-site-packages /tmp/pvenv
+/tmp/pvenv/bin/pip install -q --no-deps -e . 2>&1 | tail -n 2
+/tmp/pvenv/bin/python -c "import torch; print('cuda', torch.cuda.is_available(), torch.cuda.get_device_name(0))" | tee "$OUT/device.txt"
+/tmp/pvenv/bin/python - <<'PY' 2>&1 | tee "$OUT/update_times.txt"
+import time, torch
+from patchail.agents import DrQV2Agent
+from patchail.config import make_config
+for bs in (256, 64):
+    for prec in ("fp32", "bf16"):
+        cfg = make_config("paper", device="cuda", batch_size=bs, precision=prec)
+        ag = DrQV2Agent((9, 84, 84), 6, cfg)
+        b = {"obs": torch.randint(0, 256, (bs, 9, 84, 84), dtype=torch.uint8),
+             "next_obs": torch.randint(0, 256, (bs, 9, 84, 84), dtype=torch.uint8),
+             "action": torch.rand(bs, 6) * 2 - 1, "reward": torch.rand(bs), "discount": torch.full((bs,), 0.97)}
+        for _ in range(5): ag.update(b, 10_000)
+        torch.cuda.synchronize(); t = time.perf_counter()
+        for _ in range(50): ag.update(b, 10_000)
+        torch.cuda.synchronize()
+        print(f"paper update batch {bs} {prec}: {(time.perf_counter() - t) / 50 * 1000:.2f} ms")
+PY
+for prec in bf16 fp32; do
+  /tmp/pvenv/bin/patchail rl --task cartpole_swingup --preset smoke --device cuda --precision $prec \
+    --out "$OUT/rl_$prec" --no-progress 2>&1 | tail -n 1
+done
