@@ -12,6 +12,8 @@ import torch
 from torch import nn
 import torch.nn.functional as F
 
+from patchail.augment import random_shift  # noqa: F401  (re-exported: the learner's augmentation)
+
 
 def orthogonal_init(module: nn.Module) -> None:
     """Orthogonal weights and zero biases for linear and conv layers (ReLU gain for convs)."""
@@ -129,20 +131,3 @@ class Critic(nn.Module):
     def forward(self, h: torch.Tensor, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         x = torch.cat([self.trunk(h), action.to(h.dtype)], dim=-1)
         return self.q1(x).squeeze(-1), self.q2(x).squeeze(-1)
-
-
-def random_shift(x: torch.Tensor, pad: int, generator: torch.Generator | None = None) -> torch.Tensor:
-    """Random-shift augmentation: replicate-pad by ``pad``, crop back at a random offset.
-
-    Each sample of ``x`` ``(B, C, H, W)`` gets its own integer shift in ``[-pad, pad]`` on both
-    axes. Replicate padding followed by a crop equals indexing with clamped coordinates, so the
-    padded image is never built; the dtype (uint8 included) is kept.
-    """
-    if pad <= 0:
-        return x
-    b, c, h, w = x.shape
-    shifts = torch.randint(-pad, pad + 1, (b, 2), device=x.device, generator=generator)
-    rows = (torch.arange(h, device=x.device)[None] + shifts[:, 0:1]).clamp_(0, h - 1)  # (B, H)
-    cols = (torch.arange(w, device=x.device)[None] + shifts[:, 1:2]).clamp_(0, w - 1)  # (B, W)
-    x = torch.gather(x, 2, rows[:, None, :, None].expand(b, c, h, w))
-    return torch.gather(x, 3, cols[:, None, None, :].expand(b, c, h, w))
