@@ -141,7 +141,7 @@ def _cpu() -> Config:
         precision="bf16",
         batch_size=128,
         hidden_dim=256,
-        lr=1e-3,
+        lr=5e-4,
         std_schedule="linear(1.0,0.1,5000)",
         exploration_steps=500,
         update_every_steps=1,
