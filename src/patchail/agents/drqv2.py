@@ -43,7 +43,7 @@ class DrQV2Agent:
     """
 
     metric_keys = ("train/critic_loss", "train/critic_q", "train/critic_target", "train/actor_loss",
-                   "train/actor_std", "train/batch_reward")
+                   "train/actor_std", "train/actor_saturation", "train/batch_reward")
 
     def __init__(self, obs_shape: tuple[int, int, int], action_dim: int, cfg: Config) -> None:
         self.cfg = cfg
@@ -141,7 +141,10 @@ class DrQV2Agent:
         self.actor_opt.zero_grad(set_to_none=True)
         loss.backward()
         self.actor_opt.step()
-        return {"train/actor_loss": loss.detach(), "train/actor_std": torch.tensor(self.std(step))}
+        # fraction of saturated mean actions: a tanh stuck at +-1 passes no gradient (DDPG's failure mode)
+        saturation = (mean.detach().abs() > 0.99).float().mean()
+        return {"train/actor_loss": loss.detach(), "train/actor_std": torch.tensor(self.std(step)),
+                "train/actor_saturation": saturation}
 
     @torch.no_grad()
     def soft_update_target(self) -> None:
