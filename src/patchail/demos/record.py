@@ -57,10 +57,9 @@ def record_demos(
     env = make_env(task, seed=seed, action_repeat=1, image_size=reference_image_size,
                    fast_render=reference_fast_render)
     expert = expert_factory(env.physics)
-    low, high = env._low, env._high
     states, actions, rewards, steps, returns = [], [], [], [], []
     ref_frames, ref_index = [], []
-    dm_env = env._env
+    dm_env = env.dm_env
     for ep in range(episodes):
         t0 = time.perf_counter()
         ts = dm_env.reset()
@@ -71,7 +70,7 @@ def record_demos(
             # round to the stored float32 first, so replaying the stored actions is exact
             action = np.clip(np.asarray(expert.act(env.physics, ts.observation), np.float64), -1.0, 1.0)
             action = action.astype(np.float32)
-            ts = dm_env.step(low + (action.astype(np.float64) + 1.0) * 0.5 * (high - low))
+            ts = dm_env.step(env.to_task_action(action))
             ep_actions.append(action)
             ep_rewards.append(ts.reward or 0.0)
             ep_states.append(env.get_physics_state())

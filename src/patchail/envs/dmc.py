@@ -122,6 +122,16 @@ class DMCEnv:
 
     # ------------------------------------------------------------------ rendering
     @property
+    def dm_env(self):
+        """The wrapped dm_control environment (per physics step, no rendering), for recorders."""
+        return self._env
+
+    def to_task_action(self, action: np.ndarray) -> np.ndarray:
+        """Map an action in ``[-1, 1]^A`` (clipped) to the task's action bounds, float64."""
+        action = np.asarray(action, dtype=np.float64).reshape(self.action_space.shape)
+        return self._low + (np.clip(action, -1.0, 1.0) + 1.0) * 0.5 * (self._high - self._low)
+
+    @property
     def physics(self):
         """The dm_control ``Physics`` of the task."""
         return self._env.physics
@@ -204,7 +214,7 @@ class DMCEnv:
         action = np.asarray(action, dtype=np.float64).reshape(self.action_space.shape)
         if not np.all(np.isfinite(action)):
             raise ValueError(f"action must be finite, got {action}")
-        scaled = self._low + (np.clip(action, -1.0, 1.0) + 1.0) * 0.5 * (self._high - self._low)
+        scaled = self.to_task_action(action)
         states, rewards = [], []
         terminated = truncated = False
         for _ in range(self.action_repeat):
