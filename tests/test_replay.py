@@ -35,10 +35,19 @@ def compare_all(buf, ref):
     np.testing.assert_array_equal(valid, ref_valid)
     idx = idx[valid]
     assert len(idx) > 0
-    batch = buf.gather(idx, next_obs_1=True)
+    batch = buf.gather(idx, next_obs_1=True, pairs=True)
+    assert batch["obs_seq"].shape == (len(idx), buf.nstep + 1, *batch["obs"].shape[1:])
     for row, i in enumerate(idx):
         i = int(i)
         reward, disc, last = ref.target(i)
+        # the one-step pairs inside the n-step return: stacks i+j (capped at the bootstrap step)
+        for j in range(buf.nstep + 1):
+            np.testing.assert_array_equal(batch["obs_seq"][row, j].numpy(), ref.stack(min(i + j, last))[0])
+        weights = [buf.gamma ** j if i + j < last else 0.0 for j in range(buf.nstep)]
+        np.testing.assert_allclose(batch["pair_weight"][row].numpy(), weights, rtol=1e-6)
+        # per-pair rewards weighted this way rebuild the n-step reward (what relabelling relies on)
+        per_pair = [ref.steps[min(i + j + 1, len(ref.steps) - 1)]["reward"] for j in range(buf.nstep)]
+        assert float(np.dot(weights, per_pair)) == pytest.approx(reward, rel=1e-5, abs=1e-6)
         np.testing.assert_array_equal(batch["obs"][row].numpy(), ref.stack(i)[0])
         np.testing.assert_array_equal(batch["next_obs"][row].numpy(), ref.stack(last)[0])
         np.testing.assert_array_equal(batch["next_obs_1"][row].numpy(), ref.stack(i + 1)[0])

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 import patchail
-from patchail.rewards import (LatentDiscriminator, PatchDiscriminator, aggregate_patch_rewards, gradient_penalty,
+from patchail.rewards import (EncoderDiscriminator, LatentDiscriminator, PatchDiscriminator, aggregate_patch_rewards, gradient_penalty,
                               patch_discriminator_loss, patch_distribution, patch_grid, patch_similarity,
                               patchail_b_reward, patchail_w_reward, reward_from_logits)
 
@@ -152,10 +152,23 @@ def test_gradient_penalty_is_per_sample():
 
 
 def test_latent_discriminator_shapes():
-    disc = LatentDiscriminator(10, 16, pair=True)
-    assert disc.forward_features(torch.zeros(5, 10), torch.zeros(5, 10)).shape == (5,)
-    with pytest.raises(RuntimeError, match="no encoder"):
-        disc(torch.zeros(5, 9, 8, 8))
+    disc = LatentDiscriminator(10, 16, feature_dim=4, pair=True)
+    assert disc(torch.zeros(5, 20)).shape == (5,)
+    single = LatentDiscriminator(10, 16, feature_dim=4, pair=False)
+    assert single(torch.zeros(5, 10)).shape == (5,)
+
+
+def test_encoder_discriminator_encodes_each_observation_alike():
+    disc = EncoderDiscriminator(9, 32, hidden_dim=16, feature_dim=4, channels=8, pair=True)
+    s = torch.randint(0, 256, (3, 9, 32, 32), dtype=torch.uint8)
+    s2 = torch.randint(0, 256, (3, 9, 32, 32), dtype=torch.uint8)
+    z = disc(torch.cat([s, s2], 1))
+    assert z.shape == (3,)
+    # same features per observation: the pair's logit is the latent head on the two encodings
+    h = torch.cat([disc.encoder(s), disc.encoder(s2)], 1)
+    torch.testing.assert_close(z, disc.latent(h))
+    x = torch.cat([s, s2], 1).float()
+    torch.testing.assert_close(disc.logits_from_scaled(x / 255.0 - 0.5), z, rtol=1e-4, atol=1e-4)
 
 
 def test_patch_discriminator_tells_expert_from_random_frames(tmp_path):

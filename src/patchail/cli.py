@@ -40,8 +40,9 @@ def _add_run_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
-def _config_from_args(args) -> "Config":  # noqa: F821
-    overrides = _parse_sets(args.set)
+def _config_from_args(args, **flag_overrides) -> "Config":  # noqa: F821
+    # --set wins over dedicated flags only where a flag was not given
+    overrides = {**_parse_sets(args.set), **flag_overrides}
     for key in ("frames", "device", "precision"):
         if getattr(args, key) is not None:
             overrides[key] = getattr(args, key)
@@ -64,6 +65,38 @@ def cmd_rl(args) -> int:
         trainer.close()
     print(f"done: {summary['frame']} frames, last eval return {summary['eval_return']:.1f}, "
           f"{summary['elapsed_s'] / 60:.1f} min; run directory {out}")
+    return 0
+
+
+#: ``patchail train`` flags -> config keys.
+TRAIN_FLAGS = {"method": "method", "demos": "demos", "episodes": "episodes", "aggregation": "aggregation",
+               "reward": "reward_kind", "kernel_size": "disc_kernel_size", "similarity": "similarity",
+               "disc_aug": "disc_aug", "bc_weight": "bc_weight"}
+
+
+def cmd_train(args) -> int:
+    from patchail.envs import split_task
+    from patchail.training.imitation import ImitationTrainer
+
+    overrides = {}
+    for flag, key in TRAIN_FLAGS.items():
+        value = getattr(args, flag)
+        if value is not None:
+            overrides[key] = str(value) if flag == "demos" else value
+    if args.no_pair:
+        overrides["disc_pair"] = False
+    if args.demos is not None and not Path(args.demos).is_file():
+        raise UsageError(f"--demos {args.demos}: no such file")
+    cfg = _config_from_args(args, **overrides)
+    split_task(cfg.task)
+    out = args.out or Path("runs") / cfg.method / cfg.task / f"seed{cfg.seed}"
+    trainer = ImitationTrainer(cfg, out, progress=not args.no_progress)
+    try:
+        summary = trainer.run()
+    finally:
+        trainer.close()
+    print(f"done: {cfg.method} {summary['frame']} frames, last eval return (true reward, never used for "
+          f"learning) {summary['eval_return']:.1f}, {summary['elapsed_s'] / 60:.1f} min; run directory {out}")
     return 0
 
 
@@ -210,6 +243,23 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("rl", help="train DrQ-v2 on the true reward")
     _add_run_args(p)
     p.set_defaults(func=cmd_rl)
+    p = sub.add_parser("train", help="imitation learning from demonstrations (no reward, no actions)")
+    _add_run_args(p)
+    from patchail.config import IMITATION_METHODS
+
+    p.add_argument("--method", required=True, choices=IMITATION_METHODS,
+                   help="patchail (no regulariser), patchail-w, patchail-b, shared-enc, indep-enc, bc")
+    p.add_argument("--demos", help="demo file (default: the bundled demos of --task)")
+    p.add_argument("--episodes", type=int, metavar="K", help="use only the first K demo trajectories")
+    p.add_argument("--aggregation", choices=["mean", "max", "min", "median"], help="patch reward aggregation")
+    p.add_argument("--reward", choices=["airl", "gail", "logd"], help="reward transform h (default airl)")
+    p.add_argument("--kernel-size", type=int, help="patch discriminator kernel size (default 4; 1: pixel-level)")
+    p.add_argument("--no-pair", action="store_true", help="discriminator judges single observations, not (s, s')")
+    p.add_argument("--similarity", choices=["mean", "nearest"], help="PatchAIL-W/B similarity (default mean)")
+    p.add_argument("--disc-aug", choices=["shift", "cutout", "crop_resize", "randaugment", "none"],
+                   help="discriminator augmentation (default shift)")
+    p.add_argument("--bc-weight", type=float, help="initial weight of an annealed BC loss (demos with actions)")
+    p.set_defaults(func=cmd_train)
     p = sub.add_parser("expert", help="build an expert for a task from the true reward")
     p.add_argument("--task", required=True)
     p.add_argument("--out", type=Path, help="expert directory (default runs/experts/<task>)")
@@ -267,9 +317,10 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         from patchail.envs.dmc import UnknownTaskError
+        from patchail.training.imitation import ImitationError
         from patchail.training.trainer import RunDirError
 
-        known: tuple = (UnknownTaskError, RunDirError)
+        known: tuple = (UnknownTaskError, RunDirError, ImitationError)
     except RenderingUnavailableError as exc:
         print(f"patchail {args.command}: error: {exc}", file=sys.stderr)
         return 2

@@ -16,13 +16,20 @@ class ConfigError(ValueError):
     """A configuration value is invalid; the message names the key."""
 
 
+#: ``patchail train --method`` values.
+IMITATION_METHODS = ("patchail", "patchail-w", "patchail-b", "shared-enc", "indep-enc", "bc")
+AIL_METHODS = IMITATION_METHODS[:5]
+#: Defaults that depend on the method (the paper's table), applied by :func:`make_config`.
+METHOD_DEFAULTS = {"patchail-w": {"sim_lambda": 1.3}, "patchail-b": {"sim_lambda": 0.5, "reward_scale": 0.5}}
+
+
 def _f(default: Any, doc: str):
     return field(default=default, metadata={"doc": doc})
 
 
 @dataclass(frozen=True)
 class Config:
-    """Hyperparameters of a run (DrQ-v2 learner; imitation fields are added by later modules)."""
+    """Hyperparameters of a run: the DrQ-v2 learner, and the imitation fields used by ``patchail train``."""
 
     # --- environment
     task: str = _f("cartpole_swingup", "dm_control task, `domain_task`")
@@ -52,7 +59,29 @@ class Config:
     std_clip: float = _f(0.3, "clip of the exploration noise in target/actor sampling")
     exploration_steps: int = _f(2000, "agent steps of uniform random actions at the start (counted in the budget)")
     update_every_steps: int = _f(2, "agent steps between updates")
+    actor_preact_penalty: float = _f(0.0, "coefficient of mean(pre-tanh mean^2) in the actor loss (0: off, as the paper)")
     aug_pad: int = _f(4, "random-shift padding, pixels (0 disables)")
+    # --- imitation (patchail train; ignored by patchail rl)
+    method: str = _f("rl", "rl (true reward), or an imitation method: " + ", ".join(IMITATION_METHODS))
+    demos: str = _f("", "demonstration file (empty: the bundled demos of the task)")
+    episodes: int = _f(0, "use only the first K demo trajectories (0: all)")
+    disc_kernel_size: int = _f(4, "patch discriminator kernel size (1: pixel-level patches)")
+    disc_width: int = _f(32, "patch discriminator channels (w, 2w, 4w, 1); the paper's is 32")
+    disc_pair: bool = _f(True, "discriminator judges (s, s') pairs; false: the observation reached, s'")
+    disc_aug: str = _f("shift", "discriminator augmentation: shift, cutout, crop_resize, randaugment, none")
+    disc_lr: float = _f(1e-4, "Adam learning rate of the discriminator")
+    disc_batch_size: int = _f(256, "expert and agent samples per discriminator step (each)")
+    disc_hidden_dim: int = _f(1024, "MLP width of the encoder-based baselines' discriminators")
+    gp_coef: float = _f(10.0, "gradient penalty coefficient (0 disables)")
+    reward_kind: str = _f("airl", "reward transform h: airl (log D - log(1-D)), gail (-log(1-D)), logd (log D)")
+    aggregation: str = _f("mean", "patch reward aggregation: mean, max, min, median")
+    similarity: str = _f("mean", "PatchAIL-W/B similarity: mean (Eq. 7) or nearest (Eq. 6)")
+    sim_lambda: float = _f(1.3, "lambda of PatchAIL-W (Eq. 9) / PatchAIL-B (Eq. 10); method default if unset")
+    reward_scale: float = _f(1.0, "multiplies the imitation reward (0.5 for patchail-b by default)")
+    feature_target_every_steps: int = _f(20_000, "shared-enc: agent steps between copies of the critic encoder "
+                                                 "into the discriminator's feature processor (0: live encoder)")
+    bc_weight: float = _f(0.0, "initial weight of the BC loss added to the actor loss (needs demo actions)")
+    bc_anneal_steps: int = _f(100_000, "agent steps over which the BC weight decays linearly to 0")
     # --- evaluation, logging, checkpoints
     eval_every_frames: int = _f(20_000, "frames between evaluations (also at frame 0)")
     eval_episodes: int = _f(10, "episodes per evaluation")
@@ -79,6 +108,8 @@ class Config:
             raise ConfigError(f"config key 'gamma' must be in (0, 1], got {self.gamma!r}")
         if not 0.0 < self.critic_tau <= 1.0:
             raise ConfigError(f"config key 'critic_tau' must be in (0, 1], got {self.critic_tau!r}")
+        if self.actor_preact_penalty < 0:
+            raise ConfigError(f"config key 'actor_preact_penalty' must be >= 0, got {self.actor_preact_penalty!r}")
         if self.lr <= 0:
             raise ConfigError(f"config key 'lr' must be > 0, got {self.lr!r}")
         if self.obs_type not in ("pixels", "states"):
@@ -87,11 +118,33 @@ class Config:
             raise ConfigError(f"config key 'precision' must be fp32 or bf16, got {self.precision!r}")
         if not re.fullmatch(r"(cpu|cuda(:\d+)?)", self.device):
             raise ConfigError(f"config key 'device' must be cpu or cuda[:N], got {self.device!r}")
+        self._validate_imitation()
         try:
             parse_schedule(self.std_schedule)
         except ValueError as exc:
             raise ConfigError(f"config key 'std_schedule': {exc}") from None
         return self
+
+    def _validate_imitation(self) -> None:
+        from patchail.augment import DISC_AUGMENTATIONS
+        from patchail.rewards.functional import AGGREGATIONS, REWARD_KINDS, SIMILARITY_MODES
+
+        choices = {"method": ("rl", *IMITATION_METHODS), "disc_aug": DISC_AUGMENTATIONS,
+                   "reward_kind": REWARD_KINDS, "aggregation": AGGREGATIONS, "similarity": SIMILARITY_MODES}
+        for key, allowed in choices.items():
+            if getattr(self, key) not in allowed:
+                raise ConfigError(f"config key {key!r} must be one of {', '.join(allowed)}, got {getattr(self, key)!r}")
+        for key in ("disc_kernel_size", "disc_width", "disc_batch_size", "disc_hidden_dim", "bc_anneal_steps"):
+            if getattr(self, key) <= 0:
+                raise ConfigError(f"config key {key!r} must be > 0, got {getattr(self, key)!r}")
+        for key in ("episodes", "gp_coef", "bc_weight", "feature_target_every_steps", "sim_lambda"):
+            if getattr(self, key) < 0:
+                raise ConfigError(f"config key {key!r} must be >= 0, got {getattr(self, key)!r}")
+        if self.disc_lr <= 0 or self.reward_scale <= 0:
+            key = "disc_lr" if self.disc_lr <= 0 else "reward_scale"
+            raise ConfigError(f"config key {key!r} must be > 0, got {getattr(self, key)!r}")
+        if self.method != "rl" and self.obs_type != "pixels":
+            raise ConfigError(f"config key 'obs_type' must be pixels for imitation (method {self.method!r})")
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -150,6 +203,10 @@ def _cpu() -> Config:
         eval_episodes=5,
         log_every_frames=2_000,
         checkpoint_every_frames=20_000,
+        disc_batch_size=64,
+        disc_hidden_dim=256,
+        feature_target_every_steps=1_000,
+        bc_anneal_steps=5_000,
     )
 
 
@@ -170,6 +227,11 @@ def _smoke() -> Config:
         eval_episodes=1,
         log_every_frames=500,
         checkpoint_every_frames=1_000,
+        disc_batch_size=8,
+        disc_width=8,
+        disc_hidden_dim=32,
+        feature_target_every_steps=100,
+        bc_anneal_steps=500,
     )
 
 
@@ -234,10 +296,13 @@ def make_config(preset: str = "paper", **overrides: Any) -> Config:
     for key in overrides:
         if key not in names:
             raise ConfigError(f"unknown config key {key!r}; known keys: {', '.join(sorted(names))}")
-    return base.replace(**{k: v for k, v in overrides.items() if v is not None}).validate()
+    overrides = {k: v for k, v in overrides.items() if v is not None}
+    method_defaults = METHOD_DEFAULTS.get(overrides.get("method", base.method), {})
+    return base.replace(**{**method_defaults, **overrides}).validate()
 
 
 def config_from_dict(data: dict[str, Any]) -> Config:
+    """A config saved by :meth:`Config.to_dict`; keys added to :class:`Config` since take their defaults."""
     names = {f.name for f in fields(Config)}
     unknown = set(data) - names
     if unknown:

@@ -114,8 +114,12 @@ class Actor(nn.Module):
         self.policy = mlp(feature_dim, hidden_dim, action_dim)
         self.apply(orthogonal_init)
 
+    def pre_tanh(self, h: torch.Tensor) -> torch.Tensor:
+        """The unsquashed mean ``(B, A)``; ``forward`` is its tanh."""
+        return self.policy(self.trunk(h))
+
     def forward(self, h: torch.Tensor) -> torch.Tensor:
-        return torch.tanh(self.policy(self.trunk(h)))
+        return torch.tanh(self.pre_tanh(h))
 
 
 class Critic(nn.Module):

@@ -130,14 +130,23 @@ class DrQV2Agent:
         metrics = {"train/critic_loss": loss.detach(), "train/critic_q": q, "train/critic_target": target}
         return metrics, h.detach()
 
-    def update_actor(self, h: torch.Tensor, step: int) -> dict:
-        """One actor step maximising ``min(Q1, Q2)`` on detached features ``h`` ``(B, repr_dim)``."""
+    def update_actor(self, h: torch.Tensor, step: int, extra_loss: torch.Tensor | None = None) -> dict:
+        """One actor step maximising ``min(Q1, Q2)`` on detached features ``h`` ``(B, repr_dim)``.
+
+        ``extra_loss`` (a scalar depending on the actor, e.g. a BC term) is added to the loss.
+        """
         with self.autocast():
-            mean = self.actor(h)
+            pre = self.actor.pre_tanh(h)
+            mean = torch.tanh(pre)
         action = sample_clipped(mean, self.std(step), self.cfg.std_clip, self.generator)
         with self.autocast():
             q1, q2 = self.critic(h, action)
         loss = -torch.min(q1, q2).float().mean()
+        if self.cfg.actor_preact_penalty > 0:
+            # a saturated tanh gets no gradient from Q; this pulls its input back (deviation, docs/presets.md)
+            loss = loss + self.cfg.actor_preact_penalty * pre.float().pow(2).mean()
+        if extra_loss is not None:
+            loss = loss + extra_loss
         self.actor_opt.zero_grad(set_to_none=True)
         loss.backward()
         self.actor_opt.step()

@@ -165,7 +165,23 @@ class ReplayBuffer:
         discount = np.where(ended_terminal, 0.0, self.gamma ** (last - idx))
         return reward.astype(np.float32), discount.astype(np.float32), last
 
-    def gather(self, idx: np.ndarray, next_obs_1: bool = False) -> dict[str, torch.Tensor]:
+    def pair_sequence(self, idx: np.ndarray, last: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+        """The one-step pairs inside each n-step return, for rewards recomputed at update time.
+
+        Returns ``obs_seq`` ``(B, n + 1, 3k, H, W)``: the stacks at steps ``idx + j``, ``j = 0..n``
+        (indices past ``last`` repeat ``last``), and ``pair_weight`` ``(B, n)``: ``gamma^j`` where the
+        pair ``(obs_seq[:, j], obs_seq[:, j + 1])`` lies inside the return (``idx + j < last``),
+        else 0. Then ``sum_j pair_weight[:, j] * r_j`` is the n-step reward of per-pair rewards ``r_j``.
+        """
+        j = np.arange(self.nstep + 1)
+        steps = np.minimum(idx[:, None] + j[None, :], last[:, None])  # (B, n+1)
+        stacks = self._stacks(steps.reshape(-1))
+        obs_seq = stacks.view(len(idx), self.nstep + 1, *stacks.shape[1:])
+        inside = idx[:, None] + j[None, :-1] < last[:, None]
+        weight = np.where(inside, self.gamma ** j[None, :-1], 0.0).astype(np.float32)
+        return obs_seq, torch.from_numpy(weight)
+
+    def gather(self, idx: np.ndarray, next_obs_1: bool = False, pairs: bool = False) -> dict[str, torch.Tensor]:
         """Assemble the batch for step indices ``idx`` (see :meth:`sample`)."""
         reward, discount, last = self.nstep_targets(idx)
         batch = {
@@ -177,18 +193,21 @@ class ReplayBuffer:
         }
         if next_obs_1:
             batch["next_obs_1"] = self._stacks(idx + 1)
+        if pairs:
+            batch["obs_seq"], batch["pair_weight"] = self.pair_sequence(idx, last)
         return batch
 
-    def sample(self, batch_size: int, next_obs_1: bool = False) -> dict[str, torch.Tensor]:
+    def sample(self, batch_size: int, next_obs_1: bool = False, pairs: bool = False) -> dict[str, torch.Tensor]:
         """A uniform batch.
 
         Returns a dict of tensors: ``obs`` and ``next_obs`` ``(B, 3k, H, W)`` uint8 (``next_obs``
         is the n-step bootstrap observation), ``action`` ``(B, A)``, ``reward`` ``(B,)`` (the
         discounted n-step sum of stored rewards), ``discount`` ``(B,)`` (``gamma^m``, 0 after a
         terminal step) and, with ``next_obs_1``, the observation one agent step later
-        ``(B, 3k, H, W)``, for discriminators that judge ``(s, s')`` pairs.
+        ``(B, 3k, H, W)``, for discriminators that judge ``(s, s')`` pairs. With ``pairs``, also
+        ``obs_seq`` and ``pair_weight`` of :meth:`pair_sequence`.
         """
-        return self.gather(self.sample_indices(batch_size), next_obs_1=next_obs_1)
+        return self.gather(self.sample_indices(batch_size), next_obs_1=next_obs_1, pairs=pairs)
 
     # ------------------------------------------------------------------ persistence
     def state_dict(self) -> dict[str, Any]:

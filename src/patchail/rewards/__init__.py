@@ -1,6 +1,6 @@
 """Rewards from discriminators: patch discriminator, losses, transforms, aggregation, similarity."""
 
-from patchail.rewards.discriminators import (ConvSpec, LatentDiscriminator, PatchDiscriminator, PatchGeometry,
+from patchail.rewards.discriminators import (ConvSpec, EncoderDiscriminator, LatentDiscriminator, PatchDiscriminator, PatchGeometry,
                                              conv_geometry, patch_grid, patch_layers)
 from patchail.rewards.functional import (AGGREGATIONS, REWARD_KINDS, SIMILARITY_MODES, aggregate_patch_rewards,
                                          gradient_penalty, patch_discriminator_loss, patch_distribution,
@@ -8,7 +8,7 @@ from patchail.rewards.functional import (AGGREGATIONS, REWARD_KINDS, SIMILARITY_
                                          reward_from_logits)
 
 __all__ = [
-    "AGGREGATIONS", "REWARD_KINDS", "SIMILARITY_MODES", "ConvSpec", "LatentDiscriminator", "PatchDiscriminator",
+    "AGGREGATIONS", "REWARD_KINDS", "SIMILARITY_MODES", "ConvSpec", "EncoderDiscriminator", "LatentDiscriminator", "PatchDiscriminator",
     "PatchGeometry", "aggregate_patch_rewards", "conv_geometry", "gradient_penalty", "patch_discriminator_loss",
     "patch_distribution", "patch_grid", "patch_layers", "patch_similarity", "patchail_b_reward",
     "patchail_w_reward", "reward_from_logits",

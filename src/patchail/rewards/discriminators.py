@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from patchail.networks import Encoder, mlp, to_unit_range
+from patchail.networks import Encoder, mlp, to_unit_range, trunk
 
 
 @dataclass(frozen=True)
@@ -121,24 +121,49 @@ def patch_grid(discriminator: PatchDiscriminator, image_size: int) -> tuple[int,
 
 
 class LatentDiscriminator(nn.Module):
-    """Scalar discriminator on encoder features: a 3-layer MLP, ``(B, D)`` -> logits ``(B,)``.
+    """Scalar discriminator on encoder features (shared-encoder AIL), ``(B, n * D)`` -> logits ``(B,)``.
 
-    Shared-encoder AIL feeds it the critic encoder's features *detached* (the discriminator must
-    not train the encoder); independent-encoder AIL gives it an :class:`Encoder` of its own.
+    The input holds ``n`` feature vectors side by side (``n = 2`` for ``(s, s')`` pairs, 1 for
+    ``pair=False``). Each goes through a Linear -> LayerNorm -> Tanh trunk to ``feature_dim`` (as
+    the actor and critic heads do, so a 39200-wide latent does not need a 39200 x hidden layer
+    per observation twice), then the concatenation through a 3-layer MLP. The caller passes the
+    critic encoder's features *detached*: the discriminator must not train the encoder.
     """
 
-    def __init__(self, in_dim: int, hidden_dim: int, encoder: Encoder | None = None, pair: bool = True) -> None:
+    def __init__(self, in_dim: int, hidden_dim: int, feature_dim: int = 50, pair: bool = True) -> None:
         super().__init__()
-        self.encoder = encoder
+        self.in_dim = in_dim
         self.pair = pair
-        self.head = mlp(in_dim * (2 if pair else 1), hidden_dim, 1)
+        self.n = 2 if pair else 1
+        self.trunk = trunk(in_dim, feature_dim)
+        self.head = mlp(feature_dim * self.n, hidden_dim, 1)
 
-    def forward_features(self, h: torch.Tensor, h_next: torch.Tensor | None = None) -> torch.Tensor:
-        x = torch.cat([h, h_next], dim=-1) if self.pair else h
-        return self.head(x).squeeze(-1)
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        parts = x.view(x.shape[0], self.n, self.in_dim)
+        return self.head(self.trunk(parts).flatten(1)).squeeze(-1)
 
-    def forward(self, obs: torch.Tensor, next_obs: torch.Tensor | None = None) -> torch.Tensor:
-        """Pixels through the own encoder (independent-encoder AIL only)."""
-        if self.encoder is None:
-            raise RuntimeError("this discriminator has no encoder; call forward_features with features")
-        return self.forward_features(self.encoder(obs), None if next_obs is None else self.encoder(next_obs))
+
+class EncoderDiscriminator(nn.Module):
+    """Independent-encoder AIL: its own conv :class:`Encoder` per observation, then a
+    :class:`LatentDiscriminator`; pixels ``(B, n * C, H, W)`` -> logits ``(B,)``.
+
+    ``n`` observations of ``C`` channels are stacked on channels, as for the patch discriminator.
+    :meth:`logits_from_scaled` takes pixels already scaled to ``[-0.5, 0.5]``, so the gradient
+    penalty sees the same input space as for :class:`PatchDiscriminator`.
+    """
+
+    def __init__(self, obs_channels: int, image_size: int, hidden_dim: int, feature_dim: int = 50,
+                 channels: int = 32, pair: bool = True) -> None:
+        super().__init__()
+        self.obs_channels = obs_channels
+        self.n = 2 if pair else 1
+        self.encoder = Encoder(obs_channels, image_size, channels)
+        self.latent = LatentDiscriminator(self.encoder.repr_dim, hidden_dim, feature_dim, pair)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        b = x.shape[0]
+        h = self.encoder(x.reshape(b * self.n, self.obs_channels, *x.shape[2:]))
+        return self.latent(h.view(b, -1))
+
+    def logits_from_scaled(self, x: torch.Tensor) -> torch.Tensor:
+        return self.forward((x + 0.5) * 255.0)

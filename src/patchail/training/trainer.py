@@ -53,7 +53,8 @@ class Counters:
 def check_compatible(cfg: Config, old: dict[str, Any], where: str) -> None:
     """Raise :class:`RunDirError` if ``old`` (a config dict) differs from ``cfg`` beyond ``frames``."""
     new_d = cfg.to_dict()
-    diff = sorted(k for k in new_d if new_d[k] != old.get(k) and k not in RESUMABLE_CHANGES)
+    defaults = Config().to_dict()  # keys added to Config after the old run was written
+    diff = sorted(k for k in new_d if new_d[k] != old.get(k, defaults[k]) and k not in RESUMABLE_CHANGES)
     if diff:
         pairs = ", ".join(f"{k}: {old.get(k)!r} -> {new_d[k]!r}" for k in diff)
         raise RunDirError(f"{where} holds a run with a different config ({pairs}); "
@@ -116,6 +117,10 @@ class Trainer:
     def make_agent(self, obs_shape):
         return DrQV2Agent(obs_shape, self.action_dim, self.cfg)
 
+    def stored_reward(self, reward: float) -> float:
+        """The reward written to replay (imitation stores 0: the true reward is only logged)."""
+        return reward
+
     # ------------------------------------------------------------------ checkpoints
     @property
     def checkpoint_path(self) -> Path:
@@ -132,6 +137,9 @@ class Trainer:
             "env_rng": self.env.get_rng_state(),
         }
 
+    def load_extra_state(self, state: dict[str, Any]) -> None:
+        """Hook for subclasses: restore what their :meth:`state_dict` added."""
+
     def save(self) -> None:
         save_checkpoint(self.checkpoint_path, self.state_dict())
 
@@ -145,6 +153,7 @@ class Trainer:
         self.replay.load_state_dict(state["replay"])
         self.rng.bit_generator.state = state["rng"]
         self.env.set_rng_state(state["env_rng"])
+        self.load_extra_state(state)
         self.c = Counters(**state["counters"])
         self.train_log.truncate_after(self.c.frame)
         self.eval_log.truncate_after(self.c.frame)
@@ -238,7 +247,7 @@ class Trainer:
                 else:
                     action = self.agent.act(obs, self.c.step, eval_mode=False)
                 obs, reward, terminated, truncated, info = self.env.step(action)
-                self.replay.add(action, reward, obs, terminated)
+                self.replay.add(action, self.stored_reward(reward), obs, terminated)
                 episode_return += reward
                 self.c.step += 1
                 self.c.frame += info["frames"]

@@ -1,0 +1,80 @@
+"""The imitation trainer: the :class:`Trainer` loop with expert demonstrations and a discriminator.
+
+Same run-directory contract as ``patchail rl``; ``eval.csv`` still reports the *true* return,
+for measurement only: the replay stores reward 0 and the learner only sees discriminator rewards.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from patchail.agents import BCAgent, ImitationAgent
+from patchail.config import AIL_METHODS, Config, ConfigError
+from patchail.demos import demo_replay, load_demos
+from patchail.training.trainer import Trainer
+
+
+class ImitationError(ValueError):
+    """The demonstrations cannot be used with this configuration (one line, names the file)."""
+
+
+def resolve_demos_path(cfg: Config) -> Path:
+    """``cfg.demos``, or the bundled demos of ``cfg.task``."""
+    if cfg.demos:
+        return Path(cfg.demos)
+    from patchail.demos.bundled import bundled_demos_path
+
+    return bundled_demos_path(cfg.task)
+
+
+class ImitationTrainer(Trainer):
+    """``ImitationTrainer(cfg, out).run()``: ``cfg.method`` learns from ``cfg.demos`` without rewards."""
+
+    def __init__(self, cfg: Config, out: str | Path, progress: bool = True) -> None:
+        if cfg.method == "rl":
+            raise ConfigError("config key 'method' is rl; use `patchail rl` (Trainer) for the true reward")
+        path = resolve_demos_path(cfg)
+        demos = load_demos(path, task=cfg.task)
+        if cfg.episodes:
+            if cfg.episodes > demos.num_episodes:
+                raise ImitationError(f"{path}: --episodes {cfg.episodes} but the file holds {demos.num_episodes}")
+            demos = demos.select(cfg.episodes)
+        needs_actions = cfg.method == "bc" or cfg.bc_weight > 0
+        if needs_actions and not demos.has_actions:
+            raise ImitationError(f"{path}: method {cfg.method!r} with bc_weight {cfg.bc_weight} needs expert "
+                                 "actions, and these demos hold observations only")
+        self.demos = demos
+        self.expert = demo_replay(demos, image_size=cfg.image_size, action_repeat=cfg.action_repeat,
+                                  frame_stack=cfg.frame_stack, fast_render=cfg.fast_render, seed=cfg.seed + 3)
+        super().__init__(cfg, out, progress)
+        if self.expert.frame_shape[0] * cfg.frame_stack != self.env.observation_space.shape[0]:
+            raise ImitationError(f"{path}: demo frames {self.expert.frame_shape} do not match the environment's "
+                                 f"observations {self.env.observation_space.shape}")
+
+    def make_agent(self, obs_shape):
+        if self.cfg.method == "bc":
+            return BCAgent(obs_shape, self.action_dim, self.cfg)
+        assert self.cfg.method in AIL_METHODS
+        return ImitationAgent(obs_shape, self.action_dim, self.cfg)
+
+    def stored_reward(self, reward: float) -> float:
+        return 0.0
+
+    def update(self) -> None:
+        cfg = self.cfg
+        if cfg.method == "bc":
+            expert = self.expert.sample(cfg.batch_size)
+            self._accumulate(self.agent.update(None, expert, self.c.step))
+            return
+        batch = self.replay.sample(cfg.batch_size, pairs=True)
+        expert = self.expert.sample(cfg.disc_batch_size, next_obs_1=True)
+        self._accumulate(self.agent.update(batch, expert, self.c.step))
+
+    def state_dict(self) -> dict[str, Any]:
+        state = super().state_dict()
+        state["expert_rng"] = self.expert.rng.bit_generator.state
+        return state
+
+    def load_extra_state(self, state: dict[str, Any]) -> None:
+        self.expert.rng.bit_generator.state = state["expert_rng"]

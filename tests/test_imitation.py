@@ -1,0 +1,267 @@
+"""The imitation learners: discriminator step, reward relabelling, BC, and real runs of every method."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from patchail.agents import BCAgent, ImitationAgent
+from patchail.config import IMITATION_METHODS, ConfigError, make_config
+from patchail.rewards import aggregate_patch_rewards, patch_similarity, patchail_b_reward, patchail_w_reward
+from patchail.training import load_checkpoint
+
+PATCHAIL = [sys.executable, "-m", "patchail.cli"]
+OBS = (9, 32, 32)
+
+
+def agent_for(method, **overrides):
+    cfg = make_config("smoke", method=method, **overrides)
+    return ImitationAgent(OBS, 1, cfg), cfg
+
+
+def pixels(n, seed, channels=9, size=32):
+    g = torch.Generator().manual_seed(seed)
+    return torch.randint(0, 256, (n, channels, size, size), generator=g, dtype=torch.uint8)
+
+
+def test_method_defaults_follow_the_paper_table():
+    assert (make_config("paper", method="patchail-w").sim_lambda) == 1.3
+    b = make_config("paper", method="patchail-b")
+    assert (b.sim_lambda, b.reward_scale) == (0.5, 0.5)
+    assert make_config("paper", method="patchail").reward_scale == 1.0
+    # an explicit value wins over the method default
+    assert make_config("paper", method="patchail-b", reward_scale=2.0).reward_scale == 2.0
+    with pytest.raises(ConfigError, match="'aggregation'"):
+        make_config("smoke", method="patchail", aggregation="sum")
+    with pytest.raises(ConfigError, match="'method'"):
+        make_config("smoke", method="gail")
+
+
+@pytest.mark.parametrize("method,kernel,pair", [("patchail", 4, True), ("patchail", 3, False),
+                                                ("shared-enc", 4, True), ("indep-enc", 4, False)])
+def test_discriminator_loss_falls_on_a_fixed_batch(method, kernel, pair):
+    # shared-enc: the penalty bounds the slope in the (untrained, so nearly alike) encoder features,
+    # which caps how far a few steps can separate them; the loss is tested without it
+    gp = 0.0 if method == "shared-enc" else 10.0
+    agent, _ = agent_for(method, disc_kernel_size=kernel, disc_pair=pair, disc_aug="none", disc_lr=1e-3, gp_coef=gp)
+    c = 18 if pair else 9
+    expert = pixels(16, 0, c) // 2  # darker: separable
+    policy = pixels(16, 1, c) // 2 + 128
+    losses = [agent.update_discriminator(expert, policy)["disc/loss"].item() for _ in range(80)]
+    assert losses[-1] < 0.5 * losses[0]
+    m = agent.update_discriminator(expert, policy)
+    assert m["disc/expert_acc"].item() == 1.0 and m["disc/agent_acc"].item() == 1.0
+    assert m["disc/expert_logit"].item() > 0 > m["disc/agent_logit"].item()
+
+
+def test_shared_encoder_discriminator_does_not_train_the_encoder():
+    agent, _ = agent_for("shared-enc", feature_target_every_steps=0, gp_coef=10.0)
+    before = [p.detach().clone() for p in agent.encoder.parameters()]
+    agent.update_discriminator(pixels(8, 0, 18), pixels(8, 1, 18))
+    assert all(torch.equal(a, b) for a, b in zip(before, agent.encoder.parameters()))
+    assert all(p.grad is None for p in agent.encoder.parameters())
+
+
+def test_shared_encoder_feature_processor_is_refreshed_on_schedule():
+    agent, cfg = agent_for("shared-enc", feature_target_every_steps=100)
+    with torch.no_grad():
+        for p in agent.encoder.parameters():
+            p.add_(1.0)
+    agent.maybe_refresh_features(99)
+    assert not torch.equal(agent.feature_encoder.convs[0].weight, agent.encoder.convs[0].weight)
+    agent.maybe_refresh_features(100)
+    assert torch.equal(agent.feature_encoder.convs[0].weight, agent.encoder.convs[0].weight)
+
+
+def fake_batch(n, nstep=3, seed=0, weights=None):
+    seq = pixels(n * (nstep + 1), seed).view(n, nstep + 1, *OBS)
+    if weights is None:
+        weights = torch.tensor([[1.0, 0.99, 0.99 ** 2]] * n)
+    return seq, weights
+
+
+@pytest.mark.parametrize("method", ["patchail", "patchail-w", "patchail-b", "shared-enc", "indep-enc"])
+def test_relabelled_reward_sums_the_current_discriminator_over_one_step_pairs(method):
+    agent, cfg = agent_for(method, aggregation="median", reward_kind="gail")
+    seq, weights = fake_batch(4)
+    weights[1] = torch.tensor([1.0, 0.99, 0.0])  # the episode ended after 2 steps
+    expert = pixels(6, 9, 18)
+    reward, _ = agent.relabel(seq, weights, expert)
+    expert_logits = agent.logits(agent.disc_input(expert)) if method in ("patchail-w", "patchail-b") else None
+    by_hand = torch.zeros(4)
+    for b in range(4):
+        for j in range(3):
+            pair = torch.cat([seq[b, j], seq[b, j + 1]], 0)[None]  # one agent step apart
+            z = agent.logits(agent.disc_input(pair))
+            h = torch.nn.functional.softplus(z)  # gail: -log(1 - D)
+            if z.dim() == 1:
+                r = h
+            else:
+                agg = aggregate_patch_rewards(h, "median")
+                if method == "patchail":
+                    r = agg
+                else:
+                    sim = patch_similarity(z, expert_logits, "mean")
+                    r = patchail_w_reward(sim, agg, 1.3) if method == "patchail-w" else patchail_b_reward(sim, agg, 0.5)
+            by_hand[b] += weights[b, j] * cfg.reward_scale * r[0]
+    torch.testing.assert_close(reward, by_hand, rtol=1e-4, atol=1e-5)
+    # after a discriminator step the same batch gets new rewards: nothing is frozen at collection time
+    agent.update_discriminator(expert, pixels(6, 10, 18))
+    assert not torch.allclose(agent.relabel(seq, weights, expert)[0], reward)
+
+
+def test_no_pair_judges_the_observation_reached():
+    agent, _ = agent_for("patchail", disc_pair=False)
+    seq, weights = fake_batch(2, weights=torch.tensor([[1.0, 0.0, 0.0]] * 2))
+    reward, _ = agent.relabel(seq, weights, pixels(2, 3, 9))
+    torch.testing.assert_close(reward, agent.logits(seq[:, 1]).flatten(1).mean(1))
+
+
+def test_patchail_b_scales_the_whole_reward():
+    agent, _ = agent_for("patchail-b")
+    seq, w = fake_batch(3)
+    expert = pixels(4, 2, 18)
+    r, sim = agent.relabel(seq, w, expert)
+    assert 0 < sim.item() <= 1
+    s = seq[:, 0:1].flatten(0, 1)
+    z = agent.logits(torch.cat([seq[:, 0], seq[:, 1]], 1))
+    sim0 = patch_similarity(z, agent.logits(expert), "mean")
+    first = 0.5 * (0.5 * sim0 + z.flatten(1).mean(1))
+    assert s.shape[0] == 3
+    # the first pair's contribution (weight 1) is reproduced by Eq. 10 times the reward scale
+    r1, _ = agent.relabel(seq, torch.tensor([[1.0, 0.0, 0.0]] * 3), expert)
+    torch.testing.assert_close(r1, first, rtol=1e-4, atol=1e-5)
+
+
+def test_bc_weight_anneals_linearly_to_zero_and_bc_agent_learns():
+    agent, cfg = agent_for("patchail", bc_weight=0.8, bc_anneal_steps=100)
+    assert agent.bc_weight(0) == pytest.approx(0.8)
+    assert agent.bc_weight(50) == pytest.approx(0.4)
+    assert agent.bc_weight(200) == 0.0
+    bc = BCAgent(OBS, 2, make_config("smoke", method="bc", lr=1e-3))
+    obs = pixels(32, 0) // 2
+    obs[16:] += 128  # two kinds of image, two actions to copy
+    action = torch.tensor([[0.5, -0.5]] * 16 + [[-0.5, 0.5]] * 16)
+    expert = {"obs": obs, "action": action}
+    losses = [bc.update(None, expert, s)["train/bc_loss"].item() for s in range(60)]
+    assert losses[-1] < 0.3 * losses[0]
+
+
+def test_update_returns_the_diagnostics():
+    agent, cfg = agent_for("patchail-w", bc_weight=0.5)
+    seq, w = fake_batch(16)
+    batch = {"obs": seq[:, 0], "next_obs": seq[:, 3], "obs_seq": seq, "pair_weight": w,
+             "action": torch.zeros(16, 1), "discount": torch.full((16,), 0.99 ** 3),
+             "reward": torch.full((16,), 1e6)}  # stored rewards must be ignored
+    expert = {"obs": pixels(8, 1), "next_obs_1": pixels(8, 2), "action": torch.zeros(8, 1)}
+    m = agent.update(batch, expert, step=10)
+    for key in ("disc/loss", "disc/penalty", "disc/expert_acc", "disc/agent_acc", "disc/expert_logit",
+                "disc/agent_logit", "disc/similarity", "train/critic_loss", "train/bc_loss", "train/bc_weight"):
+        assert key in m and torch.isfinite(m[key]), key
+    assert abs(m["train/batch_reward"].item()) < 100
+
+
+# ---------------------------------------------------------------------- real runs through the CLI
+def train(out, method, *extra, check=True, frames=1200):
+    cmd = PATCHAIL + ["train", "--method", method, "--task", "cartpole_swingup", "--preset", "smoke",
+                      "--frames", str(frames), "--out", str(out), "--no-progress",
+                      "--set", "exploration_steps=200", "--set", "eval_every_frames=600", *extra]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600,
+                          env={**os.environ, "OMP_NUM_THREADS": "1"})
+    if check:
+        assert proc.returncode == 0, proc.stderr
+    return proc
+
+
+@pytest.mark.parametrize("method", IMITATION_METHODS)
+def test_every_method_runs_end_to_end(method, tmp_path):
+    extra = ["--bc-weight", "0.5"] if method == "shared-enc" else []  # BC on top of an AIL method too
+    proc = train(tmp_path / method, method, "--episodes", "3", *extra)
+    assert f"done: {method} 1200 frames" in proc.stdout
+    cfg = json.loads((tmp_path / method / "config.json").read_text())
+    assert cfg["method"] == method and cfg["episodes"] == 3
+    state = load_checkpoint(tmp_path / method / "checkpoint.pt")
+    # the true reward never reaches the learner: replay holds zeros
+    assert not np.any(np.asarray(state["replay"]["rewards"]))
+    import csv
+
+    evals = list(csv.DictReader(open(tmp_path / method / "eval.csv")))
+    assert [int(r["frame"]) for r in evals] == [0, 600, 1200]
+    train_rows = list(csv.DictReader(open(tmp_path / method / "train.csv")))
+    key = "bc_loss" if method == "bc" else "loss"
+    assert np.isfinite(float(train_rows[-1][key]))
+
+
+def test_ablation_flags_reach_the_config(tmp_path):
+    out = tmp_path / "abl"
+    train(out, "patchail-b", "--aggregation", "max", "--reward", "logd", "--kernel-size", "3", "--no-pair",
+          "--similarity", "nearest", "--disc-aug", "randaugment", frames=600)
+    cfg = json.loads((out / "config.json").read_text())
+    assert (cfg["aggregation"], cfg["reward_kind"], cfg["disc_kernel_size"], cfg["disc_pair"], cfg["similarity"],
+            cfg["disc_aug"]) == ("max", "logd", 3, False, "nearest", "randaugment")
+
+
+def counters(out):
+    c = load_checkpoint(Path(out) / "checkpoint.pt")["counters"]
+    return c["step"], c["frame"], c["episode"]
+
+
+def test_imitation_resumes_exactly_after_sigkill(tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    train(a, "patchail", frames=3000)
+    cmd = PATCHAIL + ["train", "--method", "patchail", "--task", "cartpole_swingup", "--preset", "smoke",
+                      "--frames", "3000", "--out", str(b), "--no-progress", "--set", "exploration_steps=200",
+                      "--set", "eval_every_frames=600"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            env={**os.environ, "OMP_NUM_THREADS": "1"})
+    deadline = time.time() + 300
+    while not (b / "checkpoint.pt").exists() or counters(b)[1] < 1000:
+        assert proc.poll() is None, "run ended before it could be killed"
+        assert time.time() < deadline
+        time.sleep(0.2)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    train(b, "patchail", frames=3000)
+    assert counters(a) == counters(b)
+    import csv
+
+    ra = [r["return"] for r in csv.DictReader(open(a / "eval.csv"))]
+    rb = [r["return"] for r in csv.DictReader(open(b / "eval.csv"))]
+    assert ra == rb  # discriminator, its optimizer and the expert sampler were restored too
+
+
+@pytest.mark.parametrize("args,message", [
+    (["--episodes", "50"], "--episodes 50 but the file holds 10"),
+    (["--demos", "/no/such.npz"], "no such file"),
+    (["--kernel-size", "0"], "'disc_kernel_size'"),
+])
+def test_bad_imitation_input_is_one_line(tmp_path, args, message):
+    proc = train(tmp_path / "x", "patchail", *args, check=False)
+    assert proc.returncode == 2
+    assert message in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_wrong_task_demos_and_missing_actions_are_refused(tmp_path):
+    from patchail.demos import load_demos, save_demos
+    from patchail.demos.bundled import bundled_demos_path
+
+    demos = load_demos(bundled_demos_path("cartpole_swingup"))
+    proc = subprocess.run(PATCHAIL + ["train", "--method", "patchail", "--task", "walker_walk", "--preset", "smoke",
+                                      "--demos", str(bundled_demos_path("cartpole_swingup")),
+                                      "--out", str(tmp_path / "w")], capture_output=True, text=True)
+    assert proc.returncode == 2 and "walker_walk" in proc.stderr and "Traceback" not in proc.stderr
+    from patchail.demos import Demos
+
+    meta = {k: demos.meta[k] for k in ("format", "format_version", "task")}
+    meta.update(kind="pixels", image_size=32, action_repeat=2, frame_stack=3, camera=0)
+    frames = np.random.default_rng(0).integers(0, 256, (2 * 21, 3, 32, 32), dtype=np.uint8)
+    path = save_demos(Demos(meta=meta, episode_steps=np.array([20, 20]), frames=frames), tmp_path / "obs_only.npz")
+    proc = train(tmp_path / "bc", "bc", "--demos", str(path), check=False)
+    assert proc.returncode == 2 and "needs expert actions" in proc.stderr
