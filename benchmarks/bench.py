@@ -73,6 +73,33 @@ def update_ms(preset: str, bs: int, precision: str, reps: int) -> float:
     return 1000 * timeit(lambda: agent.update(batch, 10_000), reps)
 
 
+def imitation_batches(cfg, bs: int, action_dim: int) -> tuple[dict, dict]:
+    """An agent batch with n-step pair sequences and an expert batch of ``disc_batch_size``."""
+    g = torch.Generator().manual_seed(1)
+    size, n = cfg.image_size, cfg.nstep
+    seq = torch.randint(0, 256, (bs, n + 1, 9, size, size), generator=g, dtype=torch.uint8)
+    batch = {"obs": seq[:, 0], "next_obs": seq[:, n], "obs_seq": seq,
+             "pair_weight": cfg.gamma ** torch.arange(n, dtype=torch.float32).expand(bs, n).contiguous(),
+             "action": torch.rand(bs, action_dim, generator=g) * 2 - 1, "discount": torch.full((bs,), 0.97),
+             "reward": torch.zeros(bs)}
+    e = cfg.disc_batch_size
+    expert = {"obs": torch.randint(0, 256, (e, 9, size, size), generator=g, dtype=torch.uint8),
+              "next_obs_1": torch.randint(0, 256, (e, 9, size, size), generator=g, dtype=torch.uint8)}
+    return batch, expert
+
+
+def patchail_update_ms(preset: str, bs: int, precision: str, reps: int, method: str = "patchail", **kw) -> float:
+    """One full imitation update: discriminator step with gradient penalty, relabelling of the
+    batch's n-step pairs by the updated discriminator, critic and actor steps."""
+    from patchail.agents import ImitationAgent
+    from patchail.config import make_config
+
+    cfg = make_config(preset, method=method, batch_size=bs, precision=precision, **kw)
+    agent = ImitationAgent((3 * cfg.frame_stack, cfg.image_size, cfg.image_size), 6, cfg)
+    batch, expert = imitation_batches(cfg, bs, 6)
+    return 1000 * timeit(lambda: agent.update(batch, expert, 10_000), reps, warmup=1)
+
+
 def filled_replay(steps: int, size: int = 84):
     from patchail.data import ReplayBuffer
 
@@ -98,6 +125,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer repetitions and tasks")
     parser.add_argument("--json", help="also write the results to this JSON file")
+    parser.add_argument("--only", choices=["all", "foundation", "patchail"], default="all",
+                        help="foundation: envs, DrQ-v2, replay; patchail: the imitation update")
     args = parser.parse_args()
     reps = 3 if args.quick else 10
     env_steps = 100 if args.quick else 500
@@ -110,6 +139,23 @@ def main() -> None:
         print(f"  {name}: {rows[-1][1]}", file=sys.stderr, flush=True)
 
     from patchail.envs import PAPER_TASKS
+
+    if args.only in ("all", "patchail"):
+        pupd = {}
+        for bs in (256, 64):
+            for precision in ("fp32", "bf16"):
+                # the disc batch follows the agent batch, as in the paper (256 expert + 256 agent)
+                pupd[bs, precision] = patchail_update_ms("paper", bs, precision, max(2, reps // 3),
+                                                         disc_batch_size=bs)
+                put(f"PatchAIL update ms, paper nets (84px, disc 32/64/128), batch {bs}, {precision}",
+                    pupd[bs, precision])
+            put(f"PatchAIL bf16 / fp32 update time, batch {bs}", pupd[bs, "bf16"] / pupd[bs, "fp32"], "{:.2f}x")
+        for method in ("patchail", "patchail-w", "shared-enc", "indep-enc"):
+            put(f"{method} update ms, cpu preset (64px, batch 128, disc batch 64, bf16)",
+                patchail_update_ms("cpu", 128, "bf16", reps, method=method))
+    if args.only == "patchail":
+        rows_out(rows, args, results)
+        return
 
     tasks = PAPER_TASKS[:2] if args.quick else PAPER_TASKS
     for task in tasks:
@@ -138,6 +184,10 @@ def main() -> None:
         resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, "{:.0f}")
     put("import patchail.envs with no environment variables", import_without_env_vars())
 
+    rows_out(rows, args, results)
+
+
+def rows_out(rows, args, results=None) -> None:
     print(f"\nMachine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
           f"torch {torch.__version__}, {torch.get_num_threads()} threads, python {platform.python_version()}\n")
     print("| measure | value |\n|---|---|")
@@ -145,7 +195,7 @@ def main() -> None:
         print(f"| {name} | {value} |")
     if args.json:
         with open(args.json, "w") as fh:
-            json.dump(results, fh, indent=2)
+            json.dump(results or {k: v for k, v in rows}, fh, indent=2)
 
 
 if __name__ == "__main__":

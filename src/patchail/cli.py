@@ -103,7 +103,7 @@ def cmd_train(args) -> int:
 def cmd_config(args) -> int:
     from patchail.config import field_docs
 
-    cfg = make_config(args.preset)
+    cfg = make_config(args.preset, method=args.method)
     docs = field_docs()
     for key, value in cfg.to_dict().items():
         print(f"{key:24s} {value!r:28s} {docs[key]}")
@@ -302,6 +302,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("config", help="print a preset's resolved configuration with docs")
     p.add_argument("--preset", default="paper", choices=sorted(PRESETS))
+    p.add_argument("--method", default="rl", help="show the config `patchail train --method M` resolves to")
     p.set_defaults(func=cmd_config)
     return parser
 

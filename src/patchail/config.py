@@ -21,6 +21,10 @@ IMITATION_METHODS = ("patchail", "patchail-w", "patchail-b", "shared-enc", "inde
 AIL_METHODS = IMITATION_METHODS[:5]
 #: Defaults that depend on the method (the paper's table), applied by :func:`make_config`.
 METHOD_DEFAULTS = {"patchail-w": {"sim_lambda": 1.3}, "patchail-b": {"sim_lambda": 0.5, "reward_scale": 0.5}}
+#: Per-preset changes for every imitation method (docs/presets.md): on 2 CPU cores one
+#: discriminator step with its gradient penalty plus the relabelling of 3 pairs per sample
+#: cost about 3x a DrQ-v2 update, so the cpu preset updates every 2 agent steps, as the paper does.
+IMITATION_PRESET_DEFAULTS = {"cpu": {"update_every_steps": 2}}
 
 
 def _f(default: Any, doc: str):
@@ -204,6 +208,7 @@ def _cpu() -> Config:
         log_every_frames=2_000,
         checkpoint_every_frames=20_000,
         disc_batch_size=64,
+        disc_width=16,
         disc_hidden_dim=256,
         feature_target_every_steps=1_000,
         bc_anneal_steps=5_000,
@@ -297,7 +302,10 @@ def make_config(preset: str = "paper", **overrides: Any) -> Config:
         if key not in names:
             raise ConfigError(f"unknown config key {key!r}; known keys: {', '.join(sorted(names))}")
     overrides = {k: v for k, v in overrides.items() if v is not None}
-    method_defaults = METHOD_DEFAULTS.get(overrides.get("method", base.method), {})
+    method = overrides.get("method", base.method)
+    method_defaults = dict(METHOD_DEFAULTS.get(method, {}))
+    if method != "rl":
+        method_defaults.update(IMITATION_PRESET_DEFAULTS.get(preset, {}))
     return base.replace(**{**method_defaults, **overrides}).validate()
 
 

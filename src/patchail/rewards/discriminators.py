@@ -93,25 +93,38 @@ class PatchDiscriminator(nn.Module):
             if n < len(self.layers) - 1:
                 mods.append(nn.LeakyReLU(0.2))
         self.net = nn.Sequential(*mods)
+        # NHWC: oneDNN (AMX on CPU) and cuDNN run these 4x4 convolutions ~1.7x faster in bf16
+        self.to(memory_format=torch.channels_last)
 
     def geometry(self, image_size: int) -> PatchGeometry:
         return conv_geometry(self.layers, image_size)
 
     def logits_from_scaled(self, x: torch.Tensor) -> torch.Tensor:
         """Patch logits ``(B, P, P)`` from input already in ``[-0.5, 0.5]``."""
-        return self.net(x).squeeze(1)
+        return self.net(x.contiguous(memory_format=torch.channels_last)).squeeze(1)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.logits_from_scaled(to_unit_range(x))
+        return self.logits_from_scaled(scaled_nhwc(x))
 
     def feature_maps(self, x: torch.Tensor) -> list[torch.Tensor]:
         """Activations after each LeakyReLU, for attention maps."""
-        out, h = [], to_unit_range(x)
+        out, h = [], to_unit_range(x).contiguous(memory_format=torch.channels_last)
         for mod in self.net:
             h = mod(h)
             if isinstance(mod, nn.LeakyReLU):
                 out.append(h)
         return out
+
+
+def scaled_nhwc(x: torch.Tensor) -> torch.Tensor:
+    """Pixels -> ``[-0.5, 0.5]`` in channels-last layout, cast once (to the autocast dtype under
+    autocast: the convolutions would cast to it anyway, and the batch is memory-bound here)."""
+    x = x.contiguous(memory_format=torch.channels_last)  # on uint8: a quarter of the bytes
+    if x.is_floating_point():
+        return to_unit_range(x)
+    device = x.device.type
+    dtype = torch.get_autocast_dtype(device) if torch.is_autocast_enabled(device) else torch.float32
+    return x.to(dtype).mul_(1.0 / 255.0).sub_(0.5)
 
 
 def patch_grid(discriminator: PatchDiscriminator, image_size: int) -> tuple[int, int]:
