@@ -100,6 +100,20 @@ def cmd_train(args) -> int:
     return 0
 
 
+def cmd_explain(args) -> int:
+    from patchail.explain.run import explain_run
+
+    kinds = tuple(k.strip() for k in args.samples.split(",") if k.strip())
+    out = args.out or Path(args.run) / "explain"
+    summary = explain_run(args.run, out=out, demos=args.demos, samples=kinds, steps=args.steps,
+                          columns=args.columns, layer=args.layer, weighted=args.weighted,
+                          video=".gif" if args.gif else ".mp4", checkpoint=args.checkpoint, seed=args.seed)
+    for kind, s in summary["samples"].items():
+        print(f"  {kind:7s} {s['pairs']:4d} pairs, mean learner reward {s['mean_reward']:+.3f}")
+    print(f"wrote {', '.join(summary['files'])} to {out} (open {Path(out) / 'index.html'})")
+    return 0
+
+
 def cmd_config(args) -> int:
     from patchail.config import field_docs
 
@@ -260,6 +274,19 @@ def build_parser() -> argparse.ArgumentParser:
                    help="discriminator augmentation (default shift)")
     p.add_argument("--bc-weight", type=float, help="initial weight of an annealed BC loss (demos with actions)")
     p.set_defaults(func=cmd_train)
+    p = sub.add_parser("explain", help="patch-reward heatmaps, attention/GradCAM maps and a video of a run")
+    p.add_argument("--run", required=True, help="run directory of `patchail train`")
+    p.add_argument("--demos", help="expert demo file (default: the run's demos)")
+    p.add_argument("--samples", default="expert,agent,random", help="comma-separated: expert, agent, random")
+    p.add_argument("--steps", type=int, default=60, help="agent steps (pairs) per sample kind (default 60)")
+    p.add_argument("--out", type=Path, help="output directory (default RUN/explain)")
+    p.add_argument("--checkpoint", help="a checkpoint file other than RUN/checkpoint.pt")
+    p.add_argument("--columns", type=int, default=6, help="samples per row of the mosaics")
+    p.add_argument("--layer", type=int, default=-1, help="discriminator layer of the attention map (default last)")
+    p.add_argument("--weighted", action="store_true", help="weight the reward map by the attention map")
+    p.add_argument("--gif", action="store_true", help="write episode.gif instead of episode.mp4")
+    p.add_argument("--seed", type=int, default=0, help="seed of the agent and random rollouts")
+    p.set_defaults(func=cmd_explain)
     p = sub.add_parser("expert", help="build an expert for a task from the true reward")
     p.add_argument("--task", required=True)
     p.add_argument("--out", type=Path, help="expert directory (default runs/experts/<task>)")
@@ -321,7 +348,9 @@ def main(argv: list[str] | None = None) -> int:
         from patchail.training.imitation import ImitationError
         from patchail.training.trainer import RunDirError
 
-        known: tuple = (UnknownTaskError, RunDirError, ImitationError)
+        from patchail.explain.run import ExplainError
+
+        known: tuple = (UnknownTaskError, RunDirError, ImitationError, ExplainError)
     except RenderingUnavailableError as exc:
         print(f"patchail {args.command}: error: {exc}", file=sys.stderr)
         return 2

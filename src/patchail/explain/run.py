@@ -1,0 +1,361 @@
+"""``patchail explain``: where in an image a trained discriminator's reward comes from.
+
+:func:`explain_run` loads a run's checkpoint, collects ``(s, s')`` samples from the expert demos,
+from the trained agent and from a random policy, and writes into the output directory:
+
+* ``rewards.png`` - patch-reward heatmaps mapped back onto pixels (patch methods), one row per
+  sample kind, one colour scale for all, the learner's scalar reward of each sample above it;
+* ``attention.png`` - the discriminator's spatial attention (every method), and ``gradcam.png``
+  for the encoder-based baselines;
+* ``samples.png`` - the raw frames side by side;
+* ``episode.mp4`` (or ``.gif``) - one episode with its heatmap (or attention) overlay and a
+  running trace of the learner's reward;
+* ``summary.json`` and ``index.html`` - a self-contained page with all of the above.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import io
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from patchail.explain.maps import attention_weighted, grad_cam, pixel_reward_map, spatial_attention
+from patchail.rewards import reward_from_logits
+from patchail.training.checkpoint import CHECKPOINT_NAME, atomic_write_bytes, load_checkpoint
+
+SAMPLE_KINDS = ("expert", "agent", "random")
+
+
+class ExplainError(ValueError):
+    """A run directory or option that cannot be explained; one line naming the problem."""
+
+
+@dataclass
+class Samples:
+    """``(s, s')`` pairs of one kind: ``obs``/``next_obs`` ``(N, 3k, H, W)`` uint8, in time order."""
+
+    kind: str
+    obs: torch.Tensor
+    next_obs: torch.Tensor
+
+    def frames(self) -> np.ndarray:
+        """The newest frame of each ``s'`` as ``(N, H, W, 3)`` uint8 (what the heatmap lies on)."""
+        return self.next_obs[:, -3:].permute(0, 2, 3, 1).numpy()
+
+
+# ---------------------------------------------------------------------- loading
+def load_run(run_dir: str | Path, checkpoint: str | Path | None = None):
+    """``(cfg, agent)`` of a run's checkpoint (the imitation agent with its discriminator)."""
+    from patchail.agents import ImitationAgent
+    from patchail.config import AIL_METHODS, ConfigError, config_from_dict
+
+    run = Path(run_dir)
+    if not (run / "config.json").is_file():
+        raise ExplainError(f"{run}: not a run directory (no config.json)")
+    try:
+        cfg = config_from_dict(json.loads((run / "config.json").read_text()))
+    except (json.JSONDecodeError, ConfigError, TypeError) as exc:
+        raise ExplainError(f"{run / 'config.json'}: unreadable config ({exc})") from None
+    if cfg.method not in AIL_METHODS:
+        raise ExplainError(f"{run}: method {cfg.method!r} has no discriminator to explain "
+                           f"(explain needs one of {', '.join(AIL_METHODS)})")
+    path = Path(checkpoint) if checkpoint else run / CHECKPOINT_NAME
+    if not path.is_file():
+        raise ExplainError(f"{run}: no checkpoint ({path.name}) yet; train first or pass --checkpoint")
+    state = load_checkpoint(path, map_location="cpu")
+    cfg = cfg.replace(device="cpu")
+    obs_shape = (3 * cfg.frame_stack, cfg.image_size, cfg.image_size)
+    actor = state["agent"]["actor"]
+    last = max((k for k in actor if k.startswith("policy.") and k.endswith(".weight")), key=lambda k: int(k.split(".")[1]))
+    action_dim = actor[last].shape[0]  # the policy MLP's output layer
+    agent = ImitationAgent(obs_shape, action_dim, cfg)
+    agent.load_state_dict(state["agent"])
+    agent.train(False)
+    return cfg, agent
+
+
+def collect(cfg, agent, kind: str, steps: int, seed: int, demos_path: str | None) -> Samples:
+    """``steps`` consecutive pairs of one episode: the expert's first episode, or a rollout of
+    the trained agent (deterministic) or of a uniform random policy."""
+    if kind == "expert":
+        from patchail.demos import demo_replay, load_demos
+        from patchail.training.imitation import resolve_demos_path
+
+        path = Path(demos_path) if demos_path else resolve_demos_path(cfg)
+        demos = load_demos(path, task=cfg.task)
+        buf = demo_replay(demos.select(1), image_size=cfg.image_size, action_repeat=cfg.action_repeat,
+                          frame_stack=cfg.frame_stack, fast_render=cfg.fast_render, check=False)
+        n = min(steps, buf.num_steps - 1)
+        batch = buf.gather(np.arange(n), next_obs_1=True)
+        return Samples(kind, batch["obs"], batch["next_obs_1"])
+    if kind not in ("agent", "random"):
+        raise ExplainError(f"unknown sample kind {kind!r}; use {', '.join(SAMPLE_KINDS)}")
+    from patchail.envs import make_env
+
+    env = make_env(cfg.task, seed=seed, action_repeat=cfg.action_repeat, frame_stack=cfg.frame_stack,
+                   image_size=cfg.image_size, fast_render=cfg.fast_render)
+    rng = np.random.default_rng(seed)
+    obs, _ = env.reset(seed=seed)
+    seq = [obs]
+    for _ in range(steps):
+        if kind == "agent":
+            action = agent.act(obs, 10**9, eval_mode=True)
+        else:
+            action = rng.uniform(-1, 1, env.action_space.shape).astype(np.float32)
+        obs, _, terminated, truncated, _ = env.step(action)
+        seq.append(obs)
+        if terminated or truncated:
+            break
+    env.close()
+    stacked = torch.from_numpy(np.stack(seq))
+    return Samples(kind, stacked[:-1], stacked[1:])
+
+
+# ---------------------------------------------------------------------- maps
+@torch.no_grad()
+def learner_rewards(agent, samples: Samples, expert_logits: torch.Tensor | None) -> torch.Tensor:
+    """The scalar reward ``(N,)`` the learner gets for each pair (incl. similarity and scale)."""
+    return agent.pair_rewards(agent.pixel_pairs(samples.obs, samples.next_obs), expert_logits)[0]
+
+
+def explain_samples(agent, samples: Samples, expert_logits, layer: int = -1, weighted: bool = False) -> dict:
+    """Maps ``(N, H, W)`` of one sample set: ``reward`` (patch methods only), ``attention``, and
+    ``gradcam`` (encoder-based methods), plus the scalar ``reward_scalar`` ``(N,)``."""
+    from patchail.agents.imitation import PATCH_METHODS
+
+    cfg = agent.cfg
+    size = cfg.image_size
+    out = {"reward_scalar": learner_rewards(agent, samples, expert_logits)}
+    pixels = agent.pixel_pairs(samples.obs, samples.next_obs)
+    if cfg.method in PATCH_METHODS:
+        with torch.no_grad():
+            z = agent.disc(pixels).float()
+            feats = agent.disc.feature_maps(pixels)
+        if not -len(feats) <= layer < len(feats):
+            raise ExplainError(f"--layer {layer}: the patch discriminator has {len(feats)} hidden layers")
+        geometry = agent.disc.geometry(size)
+        out["reward"] = pixel_reward_map(reward_from_logits(z, cfg.reward_kind), geometry)
+        out["attention"] = spatial_attention(feats[layer], size)
+        if weighted:
+            out["reward"] = attention_weighted(out["reward"], out["attention"])
+        return out
+    # encoder-based: maps of the encoder on s' (the observation the transition reaches)
+    if cfg.method == "indep-enc":
+        encoder, head = agent.disc.encoder, agent.disc.latent
+    else:
+        encoder, head = (agent.feature_encoder or agent.encoder), agent.disc
+    maps_next = encoder.forward_maps(samples.next_obs).detach().requires_grad_(True)
+    parts = [maps_next.flatten(1)]
+    if cfg.disc_pair:
+        with torch.no_grad():
+            parts.insert(0, encoder.forward_maps(samples.obs).flatten(1))
+    with torch.enable_grad():
+        logits = head(torch.cat(parts, 1))
+        out["gradcam"] = grad_cam(maps_next, logits, size)
+    out["attention"] = spatial_attention(maps_next.detach(), size)
+    return out
+
+
+# ---------------------------------------------------------------------- pictures
+def _png(fig) -> bytes:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    FigureCanvasAgg(fig)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
+    return buf.getvalue()
+
+
+def map_mosaic(rows: list[tuple[str, np.ndarray, np.ndarray, np.ndarray]], title: str, label: str,
+               shared_scale: bool = True) -> bytes:
+    """A PNG: one row per ``(name, frames (K, H, W, 3), maps (K, H, W), rewards (K,))`` with the map
+    drawn over each frame, one colour bar (one scale for all cells when ``shared_scale``)."""
+    from matplotlib.figure import Figure
+
+    cols = max(len(r[1]) for r in rows)
+    fig = Figure(figsize=(1.9 * cols + 1.2, 2.1 * len(rows) + 0.6))
+    axes = fig.subplots(len(rows), cols, squeeze=False)
+    everything = np.concatenate([r[2].ravel() for r in rows])
+    vmin, vmax = np.percentile(everything, [1, 99]) if shared_scale else (None, None)
+    if shared_scale and vmax <= vmin:
+        vmax = vmin + 1e-6
+    image = None
+    for r, (name, frames, maps, rewards) in enumerate(rows):
+        for k in range(cols):
+            ax = axes[r][k]
+            ax.set_xticks([])
+            ax.set_yticks([])
+            if k >= len(frames):
+                ax.axis("off")
+                continue
+            ax.imshow(frames[k])
+            image = ax.imshow(maps[k], cmap="inferno", alpha=0.6, vmin=vmin, vmax=vmax, interpolation="nearest")
+            ax.set_title(f"r = {rewards[k]:.2f}", fontsize=8)
+            if k == 0:
+                ax.set_ylabel(name, fontsize=10)
+    fig.suptitle(title, fontsize=10)
+    fig.colorbar(image, ax=axes.ravel().tolist(), shrink=0.8, label=label)
+    return _png(fig)
+
+
+def frames_mosaic(rows: list[tuple[str, np.ndarray, np.ndarray]], title: str) -> bytes:
+    from matplotlib.figure import Figure
+
+    cols = max(len(r[1]) for r in rows)
+    fig = Figure(figsize=(1.9 * cols, 2.1 * len(rows) + 0.4))
+    axes = fig.subplots(len(rows), cols, squeeze=False)
+    for r, (name, frames, rewards) in enumerate(rows):
+        for k in range(cols):
+            ax = axes[r][k]
+            ax.set_xticks([])
+            ax.set_yticks([])
+            if k < len(frames):
+                ax.imshow(frames[k])
+                ax.set_title(f"r = {rewards[k]:.2f}", fontsize=8)
+            if k == 0:
+                ax.set_ylabel(name, fontsize=10)
+    fig.suptitle(title, fontsize=10)
+    return _png(fig)
+
+
+def episode_video(frames: np.ndarray, maps: np.ndarray, rewards: np.ndarray, suffix: str = ".mp4",
+                  scale: int = 4) -> bytes:
+    """Frames ``(T, H, W, 3)`` with the map overlay (left) and the running reward trace (right)."""
+    import imageio.v3 as iio
+    from matplotlib import colormaps
+    from PIL import Image, ImageDraw
+
+    t_len, h, w, _ = frames.shape
+    lo, hi = np.percentile(maps, [1, 99])
+    norm = np.clip((maps - lo) / max(hi - lo, 1e-6), 0, 1)
+    heat = (colormaps["inferno"](norm)[..., :3] * 255).astype(np.float32)
+    over = (0.45 * frames + 0.55 * heat).astype(np.uint8)
+    side = h * scale
+    r_lo, r_hi = float(rewards.min()), float(rewards.max())
+    span = max(r_hi - r_lo, 1e-6)
+    out = []
+    for t in range(t_len):
+        canvas = Image.new("RGB", (2 * side, side + 18), "white")
+        canvas.paste(Image.fromarray(over[t]).resize((side, side), Image.NEAREST), (0, 0))
+        draw = ImageDraw.Draw(canvas)
+        pts = [(side + 4 + (side - 8) * i / max(t_len - 1, 1), 4 + (side - 8) * (1 - (rewards[i] - r_lo) / span))
+               for i in range(t + 1)]
+        draw.rectangle([side + 2, 2, 2 * side - 2, side - 2], outline="gray")
+        if len(pts) > 1:
+            draw.line(pts, fill="darkred", width=2)
+        draw.text((4, side + 3), f"step {t}  reward {rewards[t]:.2f}  (range {r_lo:.2f}..{r_hi:.2f})", fill="black")
+        out.append(np.asarray(canvas))
+    video = np.stack(out)
+    buf = io.BytesIO()
+    if suffix == ".gif":
+        iio.imwrite(buf, video, extension=".gif", duration=80, loop=0)
+    else:
+        iio.imwrite(buf, video, extension=".mp4", fps=12, codec="libx264", macro_block_size=2)
+    return buf.getvalue()
+
+
+def _pick(n: int, k: int) -> np.ndarray:
+    return np.unique(np.linspace(0, n - 1, min(k, n)).astype(int))
+
+
+def html_page(cfg, files: dict[str, bytes], captions: dict[str, str], summary: dict) -> bytes:
+    """One HTML file with every picture inlined (data URIs): viewable offline, movable alone."""
+    kinds = {".png": "image/png", ".mp4": "video/mp4", ".gif": "image/gif"}
+    parts = [f"<!doctype html><meta charset='utf-8'><title>patchail explain: {html.escape(cfg.task)}</title>",
+             "<style>body{font-family:sans-serif;max-width:1100px;margin:auto}img,video{max-width:100%}"
+             "figure{margin:1.5em 0}figcaption{color:#333}</style>",
+             f"<h1>{html.escape(cfg.method)} on {html.escape(cfg.task)}</h1>",
+             f"<p>Seed {cfg.seed}; checkpoint at frame {summary['frame']}. Rewards are what the learner "
+             f"receives ({html.escape(cfg.reward_kind)} transform, {html.escape(cfg.aggregation)} aggregation).</p>",
+             "<table border=1 cellpadding=4><tr><th>samples</th><th>mean learner reward</th><th>pairs</th></tr>"]
+    for kind, s in summary["samples"].items():
+        parts.append(f"<tr><td>{kind}</td><td>{s['mean_reward']:.3f}</td><td>{s['pairs']}</td></tr>")
+    parts.append("</table>")
+    for name, data in files.items():
+        mime = kinds[Path(name).suffix]
+        uri = f"data:{mime};base64,{base64.b64encode(data).decode()}"
+        tag = (f"<video controls loop src='{uri}'></video>" if mime == "video/mp4" else f"<img src='{uri}'>")
+        parts.append(f"<figure>{tag}<figcaption><b>{name}</b>: {html.escape(captions[name])}</figcaption></figure>")
+    return "\n".join(parts).encode()
+
+
+# ---------------------------------------------------------------------- the command
+def explain_run(run_dir: str | Path, out: str | Path | None = None, demos: str | None = None,
+                samples: tuple[str, ...] = SAMPLE_KINDS, steps: int = 60, columns: int = 6, layer: int = -1,
+                weighted: bool = False, video: str = ".mp4", checkpoint: str | None = None,
+                seed: int = 0, log=print) -> dict:
+    """Write the explanation pictures of a run; returns the summary (also ``summary.json``)."""
+    from patchail.agents.imitation import PATCH_METHODS
+
+    for kind in samples:
+        if kind not in SAMPLE_KINDS:
+            raise ExplainError(f"unknown sample kind {kind!r}; use {', '.join(SAMPLE_KINDS)}")
+    if steps < 1:
+        raise ExplainError(f"--steps must be >= 1, got {steps}")
+    if video not in (".mp4", ".gif"):
+        raise ExplainError(f"video format must be .mp4 or .gif, got {video!r}")
+    cfg, agent = load_run(run_dir, checkpoint)
+    out = Path(out) if out else Path(run_dir) / "explain"
+    out.mkdir(parents=True, exist_ok=True)
+    frame = int(load_checkpoint(Path(checkpoint) if checkpoint else Path(run_dir) / CHECKPOINT_NAME,
+                                map_location="cpu")["counters"]["frame"])
+    patches = cfg.method in PATCH_METHODS
+    if not patches:
+        log(f"note: {cfg.method}'s discriminator outputs one logit per sample, so there are no patch "
+            "rewards to map; writing attention and GradCAM maps")
+    sets = {kind: collect(cfg, agent, kind, steps, seed + i, demos) for i, kind in enumerate(samples)}
+    expert_logits = None
+    if cfg.method in ("patchail-w", "patchail-b"):
+        pool = sets.get("expert") or collect(cfg, agent, "expert", steps, seed, demos)
+        with torch.no_grad():
+            expert_logits = agent.logits(agent.pixel_pairs(pool.obs, pool.next_obs))
+    maps = {kind: explain_samples(agent, s, expert_logits, layer, weighted) for kind, s in sets.items()}
+
+    files: dict[str, bytes] = {}
+    captions: dict[str, str] = {}
+    title = f"{cfg.method} on {cfg.task}, frame {frame}"
+    picks = {kind: _pick(len(s.obs), columns) for kind, s in sets.items()}
+
+    def rows(key: str):
+        return [(kind, sets[kind].frames()[picks[kind]], maps[kind][key][picks[kind]].numpy(),
+                 maps[kind]["reward_scalar"][picks[kind]].numpy()) for kind in sets]
+
+    if patches:
+        label = "patch reward per pixel" + (" (attention-weighted)" if weighted else "")
+        files["rewards.png"] = map_mosaic(rows("reward"), title + ": patch rewards on pixels", label)
+        captions["rewards.png"] = (
+            "Each pixel shows the mean reward h(D) of the patches whose receptive field covers it "
+            "(from the discriminator's layer geometry), one colour scale for all cells; above each "
+            "frame the scalar reward the learner receives for that (s, s') pair.")
+    files["attention.png"] = map_mosaic(rows("attention"), title + ": spatial attention", "attention",
+                                        shared_scale=False)
+    captions["attention.png"] = ("Spatial attention: channel-mean |activation| of the discriminator's "
+                                 f"layer {layer} (encoder for the baselines), softmax over space.")
+    if not patches:
+        files["gradcam.png"] = map_mosaic(rows("gradcam"), title + ": GradCAM", "GradCAM (normalised)")
+        captions["gradcam.png"] = "GradCAM of the discriminator logit w.r.t. the encoder's last feature maps of s'."
+    files["samples.png"] = frames_mosaic([(k, f, m) for k, f, _, m in rows("attention")], title + ": samples")
+    captions["samples.png"] = "The newest frame of s' of each sample, with its learner reward."
+    show = "agent" if "agent" in sets else next(iter(sets))
+    key = "reward" if patches else "attention"
+    files[f"episode{video}"] = episode_video(sets[show].frames(), maps[show][key].numpy(),
+                                             maps[show]["reward_scalar"].numpy(), video)
+    captions[f"episode{video}"] = f"One {show} episode ({len(sets[show].obs)} agent steps) with its {key} map " \
+                                  "and the running learner reward."
+    summary = {"run": str(run_dir), "method": cfg.method, "task": cfg.task, "frame": frame,
+               "samples": {k: {"pairs": len(s.obs), "mean_reward": float(maps[k]["reward_scalar"].mean())}
+                           for k, s in sets.items()},
+               "files": sorted(files) + ["index.html", "summary.json"]}
+    for name, data in files.items():
+        atomic_write_bytes(out / name, lambda fh, d=data: fh.write(d))
+    page = html_page(cfg, files, captions, summary)
+    atomic_write_bytes(out / "index.html", lambda fh: fh.write(page))
+    text = json.dumps(summary, indent=2).encode()
+    atomic_write_bytes(out / "summary.json", lambda fh: fh.write(text))
+    return summary
