@@ -114,6 +114,34 @@ def cmd_explain(args) -> int:
     return 0
 
 
+def _split(items: list[str]) -> list[str]:
+    return [part for item in items for part in item.replace(",", " ").split()]
+
+
+def cmd_sweep(args) -> int:
+    from patchail.experiments.sweep import parse_seeds, plan_sweep, run_sweep
+
+    runs = plan_sweep(_split(args.tasks), _split(args.methods), parse_seeds(args.seeds), preset=args.preset,
+                      frames=args.frames, sets=_parse_sets(args.set), grid=args.grid, demos_dir=args.demos_dir)
+    result = run_sweep(runs, args.out, backend=args.backend, workers=args.workers, address=args.address)
+    failed = result.failed
+    print(f"sweep done: {len(result.done) - len(failed)} ran, {len(result.skipped)} skipped, {len(failed)} failed; "
+          f"report with `patchail report {args.out}`")
+    for f in failed:
+        print(f"  failed: {f['name']} (log {f['log']})")
+    return 1 if failed else 0
+
+
+def cmd_report(args) -> int:
+    from patchail.experiments.report import write_report
+
+    at = [int(float(v)) for v in args.at.split(",")] if args.at else None
+    rep = write_report(args.results, out=args.out, at=at)
+    print(f"{rep['runs']} runs; wrote {', '.join(rep['files'])} to {rep['out']}")
+    print((Path(rep["out"]) / "table.md").read_text())
+    return 0
+
+
 def cmd_config(args) -> int:
     from patchail.config import field_docs
 
@@ -287,6 +315,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--gif", action="store_true", help="write episode.gif instead of episode.mp4")
     p.add_argument("--seed", type=int, default=0, help="seed of the agent and random rollouts")
     p.set_defaults(func=cmd_explain)
+    p = sub.add_parser("sweep", help="run tasks x methods x seeds (resumable), locally or on Ray")
+    p.add_argument("--tasks", nargs="+", required=True, help="tasks (space or comma separated)")
+    p.add_argument("--methods", nargs="+", required=True, help="methods: rl or imitation methods")
+    p.add_argument("--seeds", default="1-5", help="seeds: 1-5, or 1,3,7 (default 1-5)")
+    p.add_argument("--preset", default="cpu", choices=sorted(PRESETS))
+    p.add_argument("--frames", type=int, help="frames per run (default: the preset's)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="config override for every run")
+    p.add_argument("--grid", help="an ablation grid: aggregation, kernel-size, pair, demos, disc-aug, similarity, "
+                                  "reward")
+    p.add_argument("--demos-dir", help="directory of <task>.npz demo files (default: the bundled demos)")
+    p.add_argument("--out", type=Path, required=True, help="results directory (one run directory per run)")
+    p.add_argument("--backend", choices=["local", "ray"], default="local")
+    p.add_argument("--workers", type=int, help="parallel runs (default: one per 2 cores, or per GPU)")
+    p.add_argument("--address", help="Ray cluster address (default: start a local Ray instance)")
+    p.set_defaults(func=cmd_sweep)
+    p = sub.add_parser("report", help="learning curves, a Table-1-style table and a run summary")
+    p.add_argument("results", type=Path, help="results directory of a sweep (or any directory of runs)")
+    p.add_argument("--at", help="frames of the table columns, e.g. 500000,1000000 (default: the runs' budget)")
+    p.add_argument("--out", type=Path, help="output directory (default RESULTS/report)")
+    p.set_defaults(func=cmd_report)
     p = sub.add_parser("expert", help="build an expert for a task from the true reward")
     p.add_argument("--task", required=True)
     p.add_argument("--out", type=Path, help="expert directory (default runs/experts/<task>)")
@@ -348,9 +396,10 @@ def main(argv: list[str] | None = None) -> int:
         from patchail.training.imitation import ImitationError
         from patchail.training.trainer import RunDirError
 
+        from patchail.experiments import ReportError, SweepError
         from patchail.explain.run import ExplainError
 
-        known: tuple = (UnknownTaskError, RunDirError, ImitationError, ExplainError)
+        known: tuple = (UnknownTaskError, RunDirError, ImitationError, ExplainError, SweepError, ReportError)
     except RenderingUnavailableError as exc:
         print(f"patchail {args.command}: error: {exc}", file=sys.stderr)
         return 2

@@ -1,0 +1,233 @@
+"""``patchail report``: learning curves, a Table-1-style table beside the paper's, a run summary.
+
+Works on partial results: a cell counts only the seeds whose ``eval.csv`` has a row at exactly
+the requested frame (``n=k/K`` marks missing seeds; ``—`` marks a cell no seed reached), and a
+curve point averages the seeds that reached it. Nothing is interpolated or invented.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from patchail.experiments.paper_table import SOURCE, paper_value
+from patchail.experiments.sweep import run_status
+from patchail.training.checkpoint import atomic_write_bytes
+
+
+class ReportError(ValueError):
+    """Nothing to report; one line naming the directory."""
+
+
+@dataclass
+class Run:
+    path: Path
+    task: str
+    method: str
+    label: str  # method, plus the sweep variant if any
+    seed: int
+    frames_target: int
+    evals: dict[int, float]  # frame -> mean eval return
+    frame: int  # furthest frame reached (eval or train log)
+    elapsed_s: float
+    state: str
+
+
+@dataclass
+class Group:
+    task: str
+    label: str
+    method: str
+    runs: list[Run] = field(default_factory=list)
+
+    def at(self, frame: int) -> list[float]:
+        return [r.evals[frame] for r in self.runs if frame in r.evals]
+
+
+def _read_csv(path: Path) -> list[dict[str, str]]:
+    if not path.is_file():
+        return []
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def collect_runs(results: str | Path) -> list[Run]:
+    """Every run directory (a ``config.json``) under ``results``."""
+    runs = []
+    for cfg_path in sorted(Path(results).rglob("config.json")):
+        run = cfg_path.parent
+        try:
+            cfg = json.loads(cfg_path.read_text())
+        except json.JSONDecodeError:
+            continue
+        method = cfg.get("method", "rl")
+        label = run.parent.name if run.parent.name.split("+")[0] == method else method
+        evals = {}
+        for row in _read_csv(run / "eval.csv"):
+            try:
+                evals[int(row["frame"])] = float(row["return"])
+            except (KeyError, ValueError):
+                continue
+        train = _read_csv(run / "train.csv")
+        elapsed = float(train[-1]["elapsed_s"]) if train and train[-1].get("elapsed_s") else float("nan")
+        frame = max([*evals, *(int(r["frame"]) for r in train if r.get("frame"))], default=0)
+        runs.append(Run(run, cfg["task"], method, label, int(cfg["seed"]), int(cfg["frames"]), evals, frame,
+                        elapsed, run_status(run)))
+    return runs
+
+
+def group_runs(runs: list[Run]) -> dict[tuple[str, str], Group]:
+    groups: dict[tuple[str, str], Group] = {}
+    for r in runs:
+        groups.setdefault((r.task, r.label), Group(r.task, r.label, r.method)).runs.append(r)
+    for g in groups.values():
+        g.runs.sort(key=lambda r: r.seed)
+    return groups
+
+
+def _mean_std(values: list[float]) -> tuple[float, float]:
+    return float(np.mean(values)), float(np.std(values))
+
+
+# ---------------------------------------------------------------------- table
+def table_rows(groups: dict[tuple[str, str], Group], at: list[int]) -> list[dict]:
+    """Long-format cells: one per (task, label, frames)."""
+    rows = []
+    for (task, label), g in sorted(groups.items()):
+        for frames in at:
+            values = g.at(frames)
+            mean, std = _mean_std(values) if values else (math.nan, math.nan)
+            paper = paper_value(task, g.method, frames)  # the method at the paper's settings
+            rows.append({"task": task, "method": label, "frames": frames, "mean": mean, "std": std,
+                         "seeds": len(values), "seeds_total": len(g.runs),
+                         "paper_mean": paper[0] if paper else math.nan,
+                         "paper_std": paper[1] if paper else math.nan,
+                         "paper_source": SOURCE if paper else ""})
+    return rows
+
+
+def markdown_table(rows: list[dict], at: list[int]) -> str:
+    labels = sorted({r["method"] for r in rows})
+    tasks = sorted({r["task"] for r in rows})
+    cell = {(r["task"], r["method"], r["frames"]): r for r in rows}
+    lines = [f"Eval return, mean ± std over seeds (ours); in brackets the paper's value for the method at its "
+             f"default settings ({SOURCE}). Best of ours per row in bold; `n=k/K`: only k of K seeds reached "
+             "that frame; `—`: none did.", ""]
+    for frames in at:
+        lines += [f"### {frames:,} frames", "", "| task | " + " | ".join(labels) + " |",
+                  "|---|" + "---|" * len(labels)]
+        for task in tasks:
+            present = [cell[task, m, frames] for m in labels if (task, m, frames) in cell]
+            best = max((c["mean"] for c in present if c["seeds"]), default=None)
+            parts = []
+            for m in labels:
+                c = cell.get((task, m, frames))
+                if c is None:
+                    parts.append("")
+                    continue
+                text = "—" if not c["seeds"] else f"{c['mean']:.1f} ± {c['std']:.1f}"
+                if c["seeds"] and c["mean"] == best:
+                    text = f"**{text}**"
+                if c["seeds"] and c["seeds"] < c["seeds_total"]:
+                    text += f" (n={c['seeds']}/{c['seeds_total']})"
+                if not math.isnan(c["paper_mean"]):
+                    text += f" [{c['paper_mean']:.0f} ± {c['paper_std']:.0f}]"
+                parts.append(text)
+            lines.append(f"| {task} | " + " | ".join(parts) + " |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def csv_table(rows: list[dict]) -> str:
+    buf = io.StringIO()
+    keys = ["task", "method", "frames", "mean", "std", "seeds", "seeds_total", "paper_mean", "paper_std",
+            "paper_source"]
+    w = csv.DictWriter(buf, fieldnames=keys)
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: ("" if isinstance(r[k], float) and math.isnan(r[k]) else r[k]) for k in keys})
+    return buf.getvalue()
+
+
+# ---------------------------------------------------------------------- curves
+def curve(g: Group) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(frames, mean, std, n)`` over the seeds that reached each eval frame."""
+    frames = sorted({f for r in g.runs for f in r.evals})
+    vals = [g.at(f) for f in frames]
+    return (np.array(frames), np.array([np.mean(v) for v in vals]), np.array([np.std(v) for v in vals]),
+            np.array([len(v) for v in vals]))
+
+
+def plot_task(task: str, groups: list[Group]) -> tuple[bytes, bytes]:
+    """PNG and SVG of one task's learning curves (mean ± std shaded, one colour per method)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(6.4, 4.2))
+    FigureCanvasAgg(fig)
+    ax = fig.subplots()
+    for i, g in enumerate(sorted(groups, key=lambda g: g.label)):
+        x, mean, std, n = curve(g)
+        if len(x) == 0:
+            continue
+        color = f"C{i % 10}"
+        ax.plot(x, mean, color=color, label=f"{g.label} ({len(g.runs)} seeds)")
+        ax.fill_between(x, mean - std, mean + std, color=color, alpha=0.2, linewidth=0)
+    ax.set_xlabel("frames")
+    ax.set_ylabel("eval return (true reward)")
+    ax.set_title(task)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    png, svg = io.BytesIO(), io.BytesIO()
+    fig.savefig(png, format="png", dpi=120, bbox_inches="tight")
+    fig.savefig(svg, format="svg", bbox_inches="tight")
+    return png.getvalue(), svg.getvalue()
+
+
+# ---------------------------------------------------------------------- summary
+def runs_summary(runs: list[Run]) -> str:
+    counts: dict[str, int] = {}
+    for r in runs:
+        counts[r.state] = counts.get(r.state, 0) + 1
+    lines = ["Runs: " + ", ".join(f"{v} {k}" for k, v in sorted(counts.items())), "",
+             "| run | state | frames | target | wall min | frames/s | last eval |", "|---|---|---|---|---|---|---|"]
+    for r in sorted(runs, key=lambda r: str(r.path)):
+        fps = r.frame / r.elapsed_s if r.elapsed_s and r.elapsed_s == r.elapsed_s and r.elapsed_s > 0 else math.nan
+        last = r.evals[max(r.evals)] if r.evals else math.nan
+        lines.append(f"| {r.task}/{r.label}/seed{r.seed} | {r.state} | {r.frame} | {r.frames_target} | "
+                     f"{r.elapsed_s / 60:.1f} | {fps:.0f} | {last:.1f} |")
+    return "\n".join(lines) + "\n"
+
+
+def write_report(results: str | Path, out: str | Path | None = None, at: list[int] | None = None) -> dict:
+    """Write curves, tables and the run summary for ``results``; returns what was written."""
+    results = Path(results)
+    runs = collect_runs(results)
+    if not runs:
+        raise ReportError(f"{results}: no run directories (config.json) found")
+    out = Path(out) if out else results / "report"
+    out.mkdir(parents=True, exist_ok=True)
+    if not at:
+        at = sorted({max(r.frames_target for r in runs)})
+    groups = group_runs(runs)
+    written = []
+
+    def put(name: str, data: bytes) -> None:
+        atomic_write_bytes(out / name, lambda fh: fh.write(data))
+        written.append(name)
+
+    for task in sorted({r.task for r in runs}):
+        png, svg = plot_task(task, [g for g in groups.values() if g.task == task])
+        put(f"curves_{task}.png", png)
+        put(f"curves_{task}.svg", svg)
+    rows = table_rows(groups, at)
+    put("table.md", markdown_table(rows, at).encode())
+    put("table.csv", csv_table(rows).encode())
+    put("runs.md", runs_summary(runs).encode())
+    return {"out": str(out), "files": written, "runs": len(runs), "rows": rows}

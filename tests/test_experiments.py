@@ -1,0 +1,182 @@
+"""Sweeps (real processes, local and Ray backends) and reports checked against the run CSVs."""
+
+import csv
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from patchail.experiments import GRIDS, SweepError, collect_runs, paper_value, parse_seeds, plan_sweep, write_report
+
+PATCHAIL = [sys.executable, "-m", "patchail.cli"]
+TASKS = ["cartpole_swingup", "cartpole_balance"]
+
+
+def test_seeds_and_plan():
+    assert parse_seeds("1-3") == [1, 2, 3] and parse_seeds("4,1,4") == [1, 4] and parse_seeds("0") == [0]
+    with pytest.raises(SweepError, match="--seeds"):
+        parse_seeds("3-1")
+    runs = plan_sweep(TASKS, ["rl", "patchail"], [1, 2], preset="smoke", frames=400)
+    assert len(runs) == 8 and len({r.name for r in runs}) == 8
+    assert "cartpole_balance/patchail/seed2" in {r.name for r in runs}
+    grid = plan_sweep(["cartpole_swingup"], ["patchail"], [1], preset="smoke", grid="kernel-size")
+    assert [r.name for r in grid][0] == "cartpole_swingup/patchail+disc_kernel_size=1/seed1"
+    assert len(grid) == len(GRIDS["kernel-size"]) == 6
+    with pytest.raises(SweepError, match="unknown method 'gail'"):
+        plan_sweep(TASKS, ["gail"], [1])
+    with pytest.raises(SweepError, match="unknown grid"):
+        plan_sweep(TASKS, ["patchail"], [1], grid="colour")
+    from patchail.config import ConfigError
+
+    with pytest.raises(ConfigError, match="'batch_size'"):  # every config is validated before anything runs
+        plan_sweep(TASKS, ["patchail"], [1], sets={"batch_size": 0})
+
+
+def test_paper_table_values():
+    assert paper_value("cartpole_swingup", "patchail", 500_000) == (838, 14)
+    assert paper_value("quadruped_run", "patchail-b", 1_000_000) == (416, 8)
+    assert paper_value("cartpole_swingup", "rl", 500_000) is None
+
+
+@pytest.fixture(scope="module")
+def demos_dir(tmp_path_factory):
+    from patchail.demos import record_demos, save_demos
+    from patchail.demos.bundled import bundled_demos_path
+    from patchail.experts import CartpoleSwingUpExpert
+
+    d = tmp_path_factory.mktemp("demos")
+    shutil.copy(bundled_demos_path("cartpole_swingup"), d / "cartpole_swingup.npz")
+    # the swing-up controller's LQR balances the pole too: an expert for cartpole_balance
+    demos = record_demos("cartpole_balance", lambda physics: CartpoleSwingUpExpert(physics), episodes=2, seed=0)
+    save_demos(demos, d / "cartpole_balance.npz")
+    return d
+
+
+def sweep_cmd(out, demos_dir, *extra):
+    return PATCHAIL + ["sweep", "--tasks", *TASKS, "--methods", "rl,patchail", "--seeds", "1-2", "--preset", "smoke",
+                       "--frames", "400", "--set", "exploration_steps=50", "--set", "eval_every_frames=200",
+                       "--demos-dir", str(demos_dir), "--out", str(out), "--workers", "1", *extra]
+
+
+def statuses(out):
+    return {p.parent.relative_to(out).as_posix(): json.loads(p.read_text())["state"]
+            for p in Path(out).rglob("status.json")}
+
+
+@pytest.fixture(scope="module")
+def finished_sweep(tmp_path_factory, demos_dir):
+    """A 2-task x 2-method x 2-seed sweep, killed mid-way (whole process group), then resumed."""
+    out = tmp_path_factory.mktemp("sweep") / "results"
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    proc = subprocess.Popen(sweep_cmd(out, demos_dir), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            env=env, start_new_session=True)
+    deadline = time.time() + 400
+    while list(statuses(out).values()).count("finished") < 2:
+        assert proc.poll() is None and time.time() < deadline, "sweep ended before it could be interrupted"
+        time.sleep(0.3)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    before = statuses(out)
+    finished_before = {k for k, v in before.items() if v == "finished"}
+    assert 2 <= len(finished_before) < 8
+    mtimes = {k: (out / k / "eval.csv").stat().st_mtime for k in finished_before}
+    rerun = subprocess.run(sweep_cmd(out, demos_dir), capture_output=True, text=True, env=env, timeout=900)
+    assert rerun.returncode == 0, rerun.stdout + rerun.stderr
+    assert f"{len(finished_before)} finished or running" in rerun.stdout
+    # finished runs were skipped, untouched
+    assert all((out / k / "eval.csv").stat().st_mtime == mtimes[k] for k in finished_before)
+    return out
+
+
+def read(path):
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_sweep_finishes_every_run_after_interruption(finished_sweep):
+    st = statuses(finished_sweep)
+    assert len(st) == 8 and set(st.values()) == {"finished"}
+    for name in st:
+        evals = read(finished_sweep / name / "eval.csv")
+        assert [int(r["frame"]) for r in evals] == [0, 200, 400], name  # resumed runs have no duplicate rows
+    cfg = json.loads((finished_sweep / "cartpole_balance/patchail+eval_every_frames=200,exploration_steps=50/seed2"
+                      / "config.json").read_text())
+    assert cfg["demos"].endswith("cartpole_balance.npz") and cfg["seed"] == 2
+
+
+def test_report_numbers_match_the_csvs(finished_sweep, tmp_path):
+    proc = subprocess.run(PATCHAIL + ["report", str(finished_sweep), "--at", "200,400", "--out", str(tmp_path)],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    rows = {(r["task"], r["method"].split("+")[0], int(r["frames"])): r for r in read(tmp_path / "table.csv")}
+    for task in TASKS:
+        for method in ("rl", "patchail"):
+            for frames in (200, 400):
+                label = f"{method}+eval_every_frames=200,exploration_steps=50"
+                by_hand = []
+                for seed in (1, 2):
+                    evals = read(finished_sweep / task / label / f"seed{seed}" / "eval.csv")
+                    by_hand += [float(r["return"]) for r in evals if int(r["frame"]) == frames]
+                row = rows[task, method, frames]
+                assert float(row["mean"]) == pytest.approx(np.mean(by_hand), rel=1e-9)
+                assert float(row["std"]) == pytest.approx(np.std(by_hand), rel=1e-9, abs=1e-9)
+                assert int(row["seeds"]) == 2
+    assert rows["cartpole_swingup", "patchail", 400]["paper_mean"] == ""  # the paper has no 400-frame cell
+    for task in TASKS:
+        for ext in ("png", "svg"):
+            assert (tmp_path / f"curves_{task}.{ext}").stat().st_size > 5000
+    md = (tmp_path / "table.md").read_text()
+    assert "### 400 frames" in md and md.count("**") >= 4  # a bold best per row
+    assert "8 finished" in (tmp_path / "runs.md").read_text()
+
+
+def test_report_marks_partial_results(finished_sweep, tmp_path):
+    part = tmp_path / "partial"
+    shutil.copytree(finished_sweep / "cartpole_swingup", part / "cartpole_swingup")
+    label = "rl+eval_every_frames=200,exploration_steps=50"
+    ev = part / "cartpole_swingup" / label / "seed2" / "eval.csv"
+    lines = ev.read_text().splitlines()
+    ev.write_text("\n".join(lines[:-1]) + "\n")  # seed 2 has not reached frame 400
+    rep = write_report(part, out=tmp_path / "rep", at=[400, 500_000])
+    cells = {(r["method"].split("+")[0], r["frames"]): r for r in rep["rows"]}
+    assert cells["rl", 400]["seeds"] == 1 and cells["rl", 400]["seeds_total"] == 2
+    assert cells["rl", 500_000]["seeds"] == 0 and np.isnan(cells["rl", 500_000]["mean"])
+    md = (tmp_path / "rep" / "table.md").read_text()
+    assert "(n=1/2)" in md and "—" in md
+    # the paper's value sits beside our cell where the paper has one
+    assert "[838 ± 14]" in md
+
+
+def test_a_failing_run_is_reported_and_the_others_finish(tmp_path, demos_dir):
+    bad = tmp_path / "demos"
+    bad.mkdir()
+    (bad / "cartpole_swingup.npz").write_bytes(b"not a demo file")
+    cmd = PATCHAIL + ["sweep", "--tasks", "cartpole_swingup", "--methods", "patchail", "rl", "--seeds", "1",
+                      "--preset", "smoke", "--frames", "200", "--set", "exploration_steps=50",
+                      "--demos-dir", str(bad), "--out", str(tmp_path / "r"), "--workers", "1"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env={**os.environ, "OMP_NUM_THREADS": "1"})
+    assert proc.returncode == 1
+    assert "FAILED cartpole_swingup/patchail+exploration_steps=50/seed1" in proc.stdout
+    assert "log.txt" in proc.stdout and "finished cartpole_swingup/rl" in proc.stdout
+    log = (tmp_path / "r/cartpole_swingup/patchail+exploration_steps=50/seed1/log.txt").read_text()
+    assert "not a patchail demo file" in log or "demo" in log
+
+
+def test_ray_backend_runs_a_tiny_sweep(tmp_path):
+    pytest.importorskip("ray")
+    out = tmp_path / "ray"
+    cmd = PATCHAIL + ["sweep", "--tasks", "cartpole_swingup", "--methods", "rl", "--seeds", "1-2", "--preset",
+                      "smoke", "--frames", "200", "--set", "exploration_steps=50", "--out", str(out),
+                      "--backend", "ray", "--workers", "2"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env={**os.environ, "OMP_NUM_THREADS": "1"})
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    runs = collect_runs(out)
+    assert sorted(r.seed for r in runs) == [1, 2] and all(r.state == "finished" for r in runs)
+    assert all(sorted(r.evals) == [0, 200] for r in runs)
