@@ -34,3 +34,14 @@ for prec in bf16 fp32; do
   /tmp/pvenv/bin/patchail rl --task cartpole_swingup --preset smoke --device cuda --precision $prec \
     --out "$OUT/rl_$prec" --no-progress 2>&1 | tail -n 1
 done
+# 4. PatchAIL: a short smoke run of every patch method on CUDA, then the paper preset for as
+#    many frames as the budget allows (frames/s and eval return go to $OUT/patchail_paper).
+for m in patchail patchail-w shared-enc; do
+  /tmp/pvenv/bin/patchail train --method $m --task cartpole_swingup --preset smoke --device cuda \
+    --precision bf16 --out "$OUT/train_$m" --no-progress 2>&1 | tail -n 1
+done
+timeout ${PAPER_SECONDS:-240} /tmp/pvenv/bin/patchail train --method patchail --task cartpole_swingup \
+  --preset paper --device cuda --precision bf16 --frames 200000 --set eval_every_frames=10000 \
+  --set eval_episodes=3 --set checkpoint_every_frames=10000 --out "$OUT/patchail_paper" --no-progress || true
+cat "$OUT/patchail_paper/eval.csv" 2>/dev/null | tail -n 5
+tail -n 2 "$OUT/patchail_paper/train.csv" 2>/dev/null | cut -d, -f1-6

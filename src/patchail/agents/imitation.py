@@ -149,6 +149,9 @@ class ImitationAgent(DrQV2Agent):
         :meth:`ReplayBuffer.pair_sequence`: ``R = sum_j pair_weight_j * r(s_{t+j}, s_{t+j+1})``.
         """
         b, n1 = obs_seq.shape[:2]
+        if self.cfg.method in ("shared-enc", "indep-enc"):
+            r = self.latent_sequence_rewards(obs_seq)
+            return (r * pair_weight).sum(1), torch.ones((), device=r.device)
         s = obs_seq[:, :-1].reshape(b * (n1 - 1), *obs_seq.shape[2:])
         s2 = obs_seq[:, 1:].reshape(b * (n1 - 1), *obs_seq.shape[2:])
         expert_logits = None
@@ -157,6 +160,22 @@ class ImitationAgent(DrQV2Agent):
         r, sim = self.pair_rewards(self.pixel_pairs(s, s2), expert_logits)
         r, sim = r.view(b, n1 - 1), sim.view(b, n1 - 1)
         return (r * pair_weight).sum(1), sim[:, 0].mean()
+
+    @torch.no_grad()
+    def latent_sequence_rewards(self, obs_seq: torch.Tensor) -> torch.Tensor:
+        """Encoder baselines: per-pair rewards ``(B, n)`` from ``(B, n + 1, 3k, H, W)``, encoding
+        each of the ``n + 1`` observations once instead of twice (the pairs share them)."""
+        cfg = self.cfg
+        b, n1 = obs_seq.shape[:2]
+        if cfg.method == "indep-enc":
+            encoder, head = self.disc.encoder, self.disc.latent
+        else:
+            encoder, head = (self.feature_encoder or self.encoder), self.disc
+        with self.autocast():
+            h = encoder(obs_seq.reshape(b * n1, *obs_seq.shape[2:])).view(b, n1, -1)
+            x = torch.cat([h[:, :-1], h[:, 1:]], -1) if cfg.disc_pair else h[:, 1:]
+            z = head(x.reshape(b * (n1 - 1), -1).float()).float()
+        return cfg.reward_scale * reward_from_logits(z, cfg.reward_kind).view(b, n1 - 1)
 
     # ------------------------------------------------------------------ 3. learner
     def update_actor_bc(self, h: torch.Tensor, step: int, expert_obs: torch.Tensor | None,
