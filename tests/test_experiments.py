@@ -31,6 +31,10 @@ def test_seeds_and_plan():
     assert len(grid) == len(GRIDS["kernel-size"]) == 6
     with pytest.raises(SweepError, match="unknown method 'gail'"):
         plan_sweep(TASKS, ["gail"], [1])
+    from patchail.envs import UnknownTaskError
+
+    with pytest.raises(UnknownTaskError, match="walker_run_fast"):
+        plan_sweep(["walker_run_fast"], ["patchail"], [1])
     with pytest.raises(SweepError, match="unknown grid"):
         plan_sweep(TASKS, ["patchail"], [1], grid="colour")
     from patchail.config import ConfigError
