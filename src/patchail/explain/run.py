@@ -181,9 +181,12 @@ def map_mosaic(rows: list[tuple[str, np.ndarray, np.ndarray, np.ndarray]], title
     cols = max(len(r[1]) for r in rows)
     fig = Figure(figsize=(1.9 * cols + 1.2, 2.1 * len(rows) + 0.6))
     axes = fig.subplots(len(rows), cols, squeeze=False)
+    if not shared_scale:  # each map divided by its own maximum: where it looks, not how much
+        rows = [(n, f, m / np.maximum(m.reshape(len(m), -1).max(1), 1e-12)[:, None, None], r) for n, f, m, r in rows]
+        label += " (each map / its maximum)"
     everything = np.concatenate([r[2].ravel() for r in rows])
-    vmin, vmax = np.percentile(everything, [1, 99]) if shared_scale else (None, None)
-    if shared_scale and vmax <= vmin:
+    vmin, vmax = np.percentile(everything, [1, 99]) if shared_scale else (0.0, 1.0)
+    if vmax <= vmin:
         vmax = vmin + 1e-6
     image = None
     for r, (name, frames, maps, rewards) in enumerate(rows):
