@@ -130,11 +130,9 @@ def test_patchail_b_scales_the_whole_reward():
     expert = pixels(4, 2, 18)
     r, sim = agent.relabel(seq, w, expert)
     assert 0 < sim.item() <= 1
-    s = seq[:, 0:1].flatten(0, 1)
     z = agent.logits(torch.cat([seq[:, 0], seq[:, 1]], 1))
     sim0 = patch_similarity(z, agent.logits(expert), "mean")
     first = 0.5 * (0.5 * sim0 + z.flatten(1).mean(1))
-    assert s.shape[0] == 3
     # the first pair's contribution (weight 1) is reproduced by Eq. 10 times the reward scale
     r1, _ = agent.relabel(seq, torch.tensor([[1.0, 0.0, 0.0]] * 3), expert)
     torch.testing.assert_close(r1, first, rtol=1e-4, atol=1e-5)

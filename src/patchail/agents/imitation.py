@@ -82,7 +82,7 @@ class ImitationAgent(DrQV2Agent):
         """Pixels from :meth:`pixel_pairs` -> the discriminator's input (features for shared-enc)."""
         if self.cfg.method != "shared-enc":
             return pixels
-        encoder = self.feature_encoder or self.encoder
+        encoder = self.latent_parts()[0]
         n = 2 if self.cfg.disc_pair else 1
         b, c = pixels.shape[0], pixels.shape[1] // n
         with torch.no_grad(), self.autocast():  # detached: the discriminator never trains the encoder
@@ -167,10 +167,7 @@ class ImitationAgent(DrQV2Agent):
         each of the ``n + 1`` observations once instead of twice (the pairs share them)."""
         cfg = self.cfg
         b, n1 = obs_seq.shape[:2]
-        if cfg.method == "indep-enc":
-            encoder, head = self.disc.encoder, self.disc.latent
-        else:
-            encoder, head = (self.feature_encoder or self.encoder), self.disc
+        encoder, head = self.latent_parts()
         with self.autocast():
             h = encoder(obs_seq.reshape(b * n1, *obs_seq.shape[2:])).view(b, n1, -1)
             x = torch.cat([h[:, :-1], h[:, 1:]], -1) if cfg.disc_pair else h[:, 1:]
@@ -218,6 +215,15 @@ class ImitationAgent(DrQV2Agent):
         metrics["disc/reward"] = reward.mean()
         metrics["disc/similarity"] = sim
         return metrics
+
+    def latent_parts(self):
+        """Encoder baselines: ``(encoder, head)`` such that the logit of a pair is
+        ``head(cat(encoder(s), encoder(s')))`` (``head(encoder(s'))`` without pairs)."""
+        if self.cfg.method == "indep-enc":
+            return self.disc.encoder, self.disc.latent
+        if self.cfg.method == "shared-enc":
+            return (self.feature_encoder or self.encoder), self.disc
+        raise ValueError(f"method {self.cfg.method!r} has a patch discriminator, not an encoder and a head")
 
     def maybe_refresh_features(self, step: int) -> None:
         """shared-enc: copy the critic encoder into the discriminator's feature processor every

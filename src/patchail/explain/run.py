@@ -51,7 +51,7 @@ class Samples:
 
 # ---------------------------------------------------------------------- loading
 def load_run(run_dir: str | Path, checkpoint: str | Path | None = None):
-    """``(cfg, agent)`` of a run's checkpoint (the imitation agent with its discriminator)."""
+    """``(cfg, agent, frame)`` of a run's checkpoint (the imitation agent with its discriminator)."""
     from patchail.agents import ImitationAgent
     from patchail.config import AIL_METHODS, ConfigError, config_from_dict
 
@@ -77,7 +77,7 @@ def load_run(run_dir: str | Path, checkpoint: str | Path | None = None):
     agent = ImitationAgent(obs_shape, action_dim, cfg)
     agent.load_state_dict(state["agent"])
     agent.train(False)
-    return cfg, agent
+    return cfg, agent, int(state["counters"]["frame"])
 
 
 def collect(cfg, agent, kind: str, steps: int, seed: int, demos_path: str | None) -> Samples:
@@ -146,10 +146,7 @@ def explain_samples(agent, samples: Samples, expert_logits, layer: int = -1, wei
             out["reward"] = attention_weighted(out["reward"], out["attention"])
         return out
     # encoder-based: maps of the encoder on s' (the observation the transition reaches)
-    if cfg.method == "indep-enc":
-        encoder, head = agent.disc.encoder, agent.disc.latent
-    else:
-        encoder, head = (agent.feature_encoder or agent.encoder), agent.disc
+    encoder, head = agent.latent_parts()
     maps_next = encoder.forward_maps(samples.next_obs).detach().requires_grad_(True)
     parts = [maps_next.flatten(1)]
     if cfg.disc_pair:
@@ -303,11 +300,9 @@ def explain_run(run_dir: str | Path, out: str | Path | None = None, demos: str |
         raise ExplainError(f"--steps must be >= 1, got {steps}")
     if video not in (".mp4", ".gif"):
         raise ExplainError(f"video format must be .mp4 or .gif, got {video!r}")
-    cfg, agent = load_run(run_dir, checkpoint)
+    cfg, agent, frame = load_run(run_dir, checkpoint)
     out = Path(out) if out else Path(run_dir) / "explain"
     out.mkdir(parents=True, exist_ok=True)
-    frame = int(load_checkpoint(Path(checkpoint) if checkpoint else Path(run_dir) / CHECKPOINT_NAME,
-                                map_location="cpu")["counters"]["frame"])
     patches = cfg.method in PATCH_METHODS
     if not patches:
         log(f"note: {cfg.method}'s discriminator outputs one logit per sample, so there are no patch "
