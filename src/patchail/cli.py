@@ -51,18 +51,24 @@ def _config_from_args(args, **flag_overrides) -> "Config":  # noqa: F821
     return make_config(args.preset, **overrides)
 
 
-def cmd_rl(args) -> int:
+def _run(trainer_cls, cfg, out: Path | None, kind: str, progress: bool) -> tuple[Path, dict]:
+    """Train ``cfg`` with ``trainer_cls`` into ``out`` (default ``runs/<kind>/<task>/seed<S>``)."""
     from patchail.envs import split_task
+
+    split_task(cfg.task)  # unknown task: one line listing the known ones
+    out = out or Path("runs") / kind / cfg.task / f"seed{cfg.seed}"
+    trainer = trainer_cls(cfg, out, progress=progress)
+    try:
+        return out, trainer.run()
+    finally:
+        trainer.close()
+
+
+def cmd_rl(args) -> int:
     from patchail.training.trainer import Trainer
 
     cfg = _config_from_args(args)
-    split_task(cfg.task)  # unknown task: one line listing the known ones
-    out = args.out or Path("runs") / "rl" / cfg.task / f"seed{cfg.seed}"
-    trainer = Trainer(cfg, out, progress=not args.no_progress)
-    try:
-        summary = trainer.run()
-    finally:
-        trainer.close()
+    out, summary = _run(Trainer, cfg, args.out, "rl", progress=not args.no_progress)
     print(f"done: {summary['frame']} frames, last eval return {summary['eval_return']:.1f}, "
           f"{summary['elapsed_s'] / 60:.1f} min; run directory {out}")
     return 0
@@ -75,7 +81,6 @@ TRAIN_FLAGS = {"method": "method", "demos": "demos", "episodes": "episodes", "ag
 
 
 def cmd_train(args) -> int:
-    from patchail.envs import split_task
     from patchail.training.imitation import ImitationTrainer
 
     overrides = {}
@@ -88,13 +93,7 @@ def cmd_train(args) -> int:
     if args.demos is not None and not Path(args.demos).is_file():
         raise UsageError(f"--demos {args.demos}: no such file")
     cfg = _config_from_args(args, **overrides)
-    split_task(cfg.task)
-    out = args.out or Path("runs") / cfg.method / cfg.task / f"seed{cfg.seed}"
-    trainer = ImitationTrainer(cfg, out, progress=not args.no_progress)
-    try:
-        summary = trainer.run()
-    finally:
-        trainer.close()
+    out, summary = _run(ImitationTrainer, cfg, args.out, cfg.method, progress=not args.no_progress)
     print(f"done: {cfg.method} {summary['frame']} frames, last eval return (true reward, never used for "
           f"learning) {summary['eval_return']:.1f}, {summary['elapsed_s'] / 60:.1f} min; run directory {out}")
     return 0

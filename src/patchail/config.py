@@ -96,11 +96,14 @@ class Config:
     def validate(self) -> "Config":
         positive = ["action_repeat", "frame_stack", "image_size", "frames", "replay_capacity", "nstep",
                     "batch_size", "feature_dim", "hidden_dim", "encoder_channels", "update_every_steps",
-                    "eval_every_frames", "log_every_frames", "checkpoint_every_frames"]
+                    "eval_every_frames", "log_every_frames", "checkpoint_every_frames", "lr",
+                    "disc_kernel_size", "disc_width", "disc_batch_size", "disc_hidden_dim", "bc_anneal_steps",
+                    "disc_lr", "reward_scale"]
         for key in positive:
             if getattr(self, key) <= 0:
                 raise ConfigError(f"config key {key!r} must be > 0, got {getattr(self, key)!r}")
-        for key in ["exploration_steps", "eval_episodes", "aug_pad", "num_threads", "seed"]:
+        for key in ["exploration_steps", "eval_episodes", "aug_pad", "num_threads", "seed", "actor_preact_penalty",
+                    "episodes", "gp_coef", "bc_weight", "feature_target_every_steps", "sim_lambda"]:
             if getattr(self, key) < 0:
                 raise ConfigError(f"config key {key!r} must be >= 0, got {getattr(self, key)!r}")
         if self.obs_type == "pixels" and self.image_size < 15:
@@ -112,10 +115,6 @@ class Config:
             raise ConfigError(f"config key 'gamma' must be in (0, 1], got {self.gamma!r}")
         if not 0.0 < self.critic_tau <= 1.0:
             raise ConfigError(f"config key 'critic_tau' must be in (0, 1], got {self.critic_tau!r}")
-        if self.actor_preact_penalty < 0:
-            raise ConfigError(f"config key 'actor_preact_penalty' must be >= 0, got {self.actor_preact_penalty!r}")
-        if self.lr <= 0:
-            raise ConfigError(f"config key 'lr' must be > 0, got {self.lr!r}")
         if self.obs_type not in ("pixels", "states"):
             raise ConfigError(f"config key 'obs_type' must be pixels or states, got {self.obs_type!r}")
         if self.precision not in ("fp32", "bf16"):
@@ -138,15 +137,6 @@ class Config:
         for key, allowed in choices.items():
             if getattr(self, key) not in allowed:
                 raise ConfigError(f"config key {key!r} must be one of {', '.join(allowed)}, got {getattr(self, key)!r}")
-        for key in ("disc_kernel_size", "disc_width", "disc_batch_size", "disc_hidden_dim", "bc_anneal_steps"):
-            if getattr(self, key) <= 0:
-                raise ConfigError(f"config key {key!r} must be > 0, got {getattr(self, key)!r}")
-        for key in ("episodes", "gp_coef", "bc_weight", "feature_target_every_steps", "sim_lambda"):
-            if getattr(self, key) < 0:
-                raise ConfigError(f"config key {key!r} must be >= 0, got {getattr(self, key)!r}")
-        if self.disc_lr <= 0 or self.reward_scale <= 0:
-            key = "disc_lr" if self.disc_lr <= 0 else "reward_scale"
-            raise ConfigError(f"config key {key!r} must be > 0, got {getattr(self, key)!r}")
         if self.method != "rl" and self.obs_type != "pixels":
             raise ConfigError(f"config key 'obs_type' must be pixels for imitation (method {self.method!r})")
 
