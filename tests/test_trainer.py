@@ -161,3 +161,24 @@ def test_checkpoint_config_is_checked_on_resume(finished_run, tmp_path):
     (out / "config.json").unlink()
     proc = rl(out, "--frames", "3000", "--set", "gamma=0.9", check=False)
     assert proc.returncode == 2 and "gamma: 0.99 -> 0.9" in proc.stderr
+
+
+def test_stop_return_ends_the_run_at_the_first_evaluation_that_reaches_it(finished_run, tmp_path):
+    ref = [(int(r["frame"]), float(r["return"])) for r in read_csv(finished_run / "eval.csv")]
+    target = max(ret for frame, ret in ref if frame > 0)
+    stop_frame = next(frame for frame, ret in ref if ret >= target)
+    out = tmp_path / "stop"
+    rl(out, "--frames", "3000", "--set", f"stop_return={target}")
+    # the same seed reproduces the reference evaluations up to the one that stops the run
+    assert [(int(r["frame"]), float(r["return"])) for r in read_csv(out / "eval.csv")] == \
+        [(f, r) for f, r in ref if f <= stop_frame]
+    assert counters(out)["frame"] == stop_frame
+    rl(out, "--frames", "3000", "--set", f"stop_return={target}")  # a stopped run stays stopped
+    assert counters(out)["frame"] == stop_frame
+
+
+def test_stop_return_is_refused_for_imitation():
+    from patchail.config import ConfigError
+
+    with pytest.raises(ConfigError, match="'stop_return' is for rl runs only"):
+        make_config("smoke", method="patchail", stop_return=100.0)

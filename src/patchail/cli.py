@@ -178,6 +178,17 @@ def _expert_factory(task: str, expert_dir: Path):
     raise UsageError(f"{path}: unknown expert kind {spec.get('kind')!r}")
 
 
+#: A state expert stops at this fraction of the paper's expert return: demos must reach 90 % of it
+#: over 10 recorded episodes, and the evaluation that stops training has only 5.
+EXPERT_STOP_FRACTION = 0.95
+
+
+def _default_stop_return(task: str) -> float:
+    from patchail.experiments.paper_table import EXPERT
+
+    return EXPERT_STOP_FRACTION * EXPERT[task][0] if task in EXPERT else 0.0
+
+
 def cmd_expert(args) -> int:
     import json
 
@@ -199,6 +210,7 @@ def cmd_expert(args) -> int:
         overrides = _parse_sets(args.set)
         if args.frames is not None:
             overrides["frames"] = args.frames
+        overrides.setdefault("stop_return", _default_stop_return(args.task) if args.stop_at is None else args.stop_at)
         cfg = make_config("state-expert", task=args.task, seed=args.seed, **overrides)
         trainer = Trainer(cfg, out, progress=not args.no_progress)
         try:
@@ -341,6 +353,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="scripted controller (cartpole_swingup only; its default) or state-based DDPG "
                         "trained on the true reward (default elsewhere; resumable)")
     p.add_argument("--frames", type=int, help="training frames of a state expert (default 2M)")
+    p.add_argument("--stop-at", type=float, metavar="RETURN",
+                   help="state expert: stop once an evaluation reaches this mean return (default 95%% of the "
+                        "paper's expert return for the task; 0 trains for all frames)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a config key")
     p.add_argument("--no-progress", action="store_true")

@@ -91,6 +91,8 @@ class Config:
     eval_episodes: int = _f(10, "episodes per evaluation")
     log_every_frames: int = _f(10_000, "frames between train.csv rows")
     checkpoint_every_frames: int = _f(50_000, "frames between checkpoints (taken at episode ends)")
+    stop_return: float = _f(0.0, "rl only (experts): stop once an evaluation's mean true return reaches this "
+                                 "(0: train for all frames)")
 
     # ------------------------------------------------------------------
     def validate(self) -> "Config":
@@ -103,7 +105,8 @@ class Config:
             if getattr(self, key) <= 0:
                 raise ConfigError(f"config key {key!r} must be > 0, got {getattr(self, key)!r}")
         for key in ["exploration_steps", "eval_episodes", "aug_pad", "num_threads", "seed", "actor_preact_penalty",
-                    "episodes", "gp_coef", "bc_weight", "feature_target_every_steps", "sim_lambda"]:
+                    "episodes", "gp_coef", "bc_weight", "feature_target_every_steps", "sim_lambda",
+                    "stop_return"]:
             if getattr(self, key) < 0:
                 raise ConfigError(f"config key {key!r} must be >= 0, got {getattr(self, key)!r}")
         if self.obs_type == "pixels" and self.image_size < 15:
@@ -121,6 +124,9 @@ class Config:
             raise ConfigError(f"config key 'precision' must be fp32 or bf16, got {self.precision!r}")
         if not re.fullmatch(r"(cpu|cuda(:\d+)?)", self.device):
             raise ConfigError(f"config key 'device' must be cpu or cuda[:N], got {self.device!r}")
+        if self.stop_return > 0 and self.method != "rl":
+            raise ConfigError(f"config key 'stop_return' is for rl runs only: {self.method} may not use the true "
+                              "reward, not even to decide when to stop")
         self._validate_imitation()
         try:
             parse_schedule(self.std_schedule)

@@ -30,6 +30,12 @@ def sample_clipped(mean: torch.Tensor, std: float, clip: float, generator: torch
     return x - x.detach() + x.detach().clamp(-1.0, 1.0)
 
 
+def adam(params, lr: float) -> torch.optim.Adam:
+    """Adam with the fused kernel: one pass over all parameters instead of a loop of small ops
+    per tensor (about 15 % of a state-based DDPG update on one CPU thread, docs/benchmarks.md)."""
+    return torch.optim.Adam(params, lr=lr, fused=True)
+
+
 class DrQV2Agent:
     """The DrQ-v2 learner.
 
@@ -60,9 +66,8 @@ class DrQV2Agent:
             self.critic = Critic(repr_dim, action_dim, cfg.feature_dim, cfg.hidden_dim).to(self.device)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         # One Adam over encoder + critic equals separate ones: Adam is per-parameter.
-        self.critic_opt = torch.optim.Adam(
-            list(self.encoder.parameters()) + list(self.critic.parameters()), lr=cfg.lr)
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr)
+        self.critic_opt = adam(list(self.encoder.parameters()) + list(self.critic.parameters()), cfg.lr)
+        self.actor_opt = adam(self.actor.parameters(), cfg.lr)
         self.std = parse_schedule(cfg.std_schedule)
         self.generator = torch.Generator(device=self.device)
         self.generator.manual_seed(cfg.seed)

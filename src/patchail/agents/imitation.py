@@ -19,7 +19,7 @@ import copy
 import torch
 import torch.nn.functional as F
 
-from patchail.agents.drqv2 import DrQV2Agent
+from patchail.agents.drqv2 import DrQV2Agent, adam
 from patchail.augment import disc_augment
 from patchail.config import Config, parse_schedule
 from patchail.rewards import (EncoderDiscriminator, LatentDiscriminator, PatchDiscriminator, aggregate_patch_rewards,
@@ -68,7 +68,7 @@ class ImitationAgent(DrQV2Agent):
             else:
                 raise ValueError(f"ImitationAgent needs an AIL method, got {cfg.method!r}")
         self.disc = disc.to(self.device)
-        self.disc_opt = torch.optim.Adam(self.disc.parameters(), lr=cfg.disc_lr)
+        self.disc_opt = adam(self.disc.parameters(), cfg.disc_lr)
         self.bc_weight = parse_schedule(f"linear({cfg.bc_weight},0,{cfg.bc_anneal_steps})")
         self._feature_copies = 0
 
@@ -269,7 +269,7 @@ class BCAgent(DrQV2Agent):
 
     def __init__(self, obs_shape: tuple[int, int, int], action_dim: int, cfg: Config) -> None:
         super().__init__(obs_shape, action_dim, cfg)
-        self.actor_opt = torch.optim.Adam(list(self.encoder.parameters()) + list(self.actor.parameters()), lr=cfg.lr)
+        self.actor_opt = adam(list(self.encoder.parameters()) + list(self.actor.parameters()), cfg.lr)
 
     def update(self, batch, expert: dict[str, torch.Tensor], step: int) -> dict:  # type: ignore[override]
         expert = self.to_device(expert)

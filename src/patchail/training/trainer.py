@@ -31,7 +31,7 @@ from patchail.training.checkpoint import CHECKPOINT_NAME, load_checkpoint, save_
 from patchail.training.logger import CSVLog
 
 #: Keys that may differ when resuming: training longer is allowed.
-RESUMABLE_CHANGES = ("frames",)
+RESUMABLE_CHANGES = ("frames", "stop_return")
 
 
 class RunDirError(RuntimeError):
@@ -216,6 +216,10 @@ class Trainer:
         batch = self.replay.sample(self.cfg.batch_size)
         self._accumulate(self.agent.update(batch, self.c.step))
 
+    def reached_stop_return(self) -> bool:
+        """True once the last evaluation reached ``cfg.stop_return`` (experts stop there)."""
+        return self.cfg.stop_return > 0 and self.c.last_eval_return >= self.cfg.stop_return
+
     def run(self) -> dict[str, Any]:
         cfg = self.cfg
         resumed = self.try_resume()
@@ -237,7 +241,7 @@ class Trainer:
                 self.evaluate()
                 self.c.next_eval = cfg.eval_every_frames
             every = cfg.eval_every_frames
-            while self.c.frame < cfg.frames:
+            while self.c.frame < cfg.frames and not self.reached_stop_return():
                 if obs is None:
                     obs, _ = self.env.reset()
                     self.replay.add_first(obs)
@@ -274,8 +278,8 @@ class Trainer:
                     if self.c.frame >= self.c.next_checkpoint or self.c.frame >= cfg.frames:
                         self.c.next_checkpoint = self.c.frame + cfg.checkpoint_every_frames
                         self.save()
-            if self.c.frame >= cfg.frames and obs is not None:
-                self.save()  # the budget ended mid-episode: keep the final state
+            if (self.c.frame >= cfg.frames and obs is not None) or self.reached_stop_return():
+                self.save()  # the budget ended mid-episode, or the evaluated policy is the result: keep it
         finally:
             if bar is not None:
                 bar.close()
