@@ -144,20 +144,22 @@ def test_no_pickle_is_ever_loaded(tmp_path):
 
 def test_bundled_demos_match_docs():
     table = (ROOT / "docs" / "demos.md").read_text()
+    documented = set()
     for line in table.splitlines():
         m = re.match(r"\|\s*`(\w+)`\s*\|\s*(\d+)\s*\|\s*([\d.]+) ± ([\d.]+)\s*\|", line)
         if not m:
             continue
         task, episodes, mean, std = m.group(1), int(m.group(2)), float(m.group(3)), float(m.group(4))
+        documented.add(task)
         demos = load_demos(bundled_demos_path(task), task=task)
         s = demos.summary()
-        assert s["episodes"] == episodes
-        assert s["return_mean"] == pytest.approx(mean, abs=0.05)
-        assert s["return_std"] == pytest.approx(std, abs=0.05)
-        assert s["frames_per_episode"] == [1000] * episodes
-        break
-    else:
-        pytest.fail("docs/demos.md has no row of bundled demos")
+        assert s["episodes"] == episodes, task
+        assert s["return_mean"] == pytest.approx(mean, abs=0.05), task
+        assert s["return_std"] == pytest.approx(std, abs=0.05), task
+        assert s["frames_per_episode"] == [1000] * episodes, task
+    shipped = {p.stem for p in (ROOT / "src" / "patchail" / "assets" / "demos").glob("*.npz")}
+    assert "cartpole_swingup" in documented
+    assert documented == shipped, "every bundled demo file has exactly one row in docs/demos.md"
 
 
 def test_cli_info_json_and_view(tmp_path):
