@@ -73,6 +73,34 @@ def update_ms(preset: str, bs: int, precision: str, reps: int) -> float:
     return 1000 * timeit(lambda: agent.update(batch, 10_000), reps)
 
 
+def state_update_ms(fused: bool, reps: int, task: str = "walker_walk") -> float:
+    """One DDPG update of a state expert (``state-expert`` preset) on one thread, with the fused
+    Adam the agents use or with torch's default per-tensor loop."""
+    from patchail.agents import DrQV2Agent
+    from patchail.config import make_config
+    from patchail.experts.policy import _observation_spec
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        cfg = make_config("state-expert", task=task)
+        spec = _observation_spec(task)
+        dim = sum(int(np.prod(v.shape)) for v in spec.values())
+        agent = DrQV2Agent((dim,), 6, cfg)
+        if not fused:
+            for name in ("critic_opt", "actor_opt"):
+                params = getattr(agent, name).param_groups[0]["params"]
+                setattr(agent, name, torch.optim.Adam(params, lr=cfg.lr, foreach=False))
+        g = torch.Generator().manual_seed(2)
+        bs = cfg.batch_size
+        batch = {"obs": torch.randn(bs, dim, generator=g), "next_obs": torch.randn(bs, dim, generator=g),
+                 "action": torch.rand(bs, 6, generator=g) * 2 - 1, "reward": torch.rand(bs, generator=g),
+                 "discount": torch.full((bs,), 0.97)}
+        return 1000 * timeit(lambda: agent.update(batch, 10_000), reps * 20, warmup=20)
+    finally:
+        torch.set_num_threads(threads)
+
+
 def imitation_batches(cfg, bs: int, action_dim: int) -> tuple[dict, dict]:
     """An agent batch with n-step pair sequences and an expert batch of ``disc_batch_size``."""
     g = torch.Generator().manual_seed(1)
@@ -125,8 +153,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer repetitions and tasks")
     parser.add_argument("--json", help="also write the results to this JSON file")
-    parser.add_argument("--only", choices=["all", "foundation", "patchail"], default="all",
-                        help="foundation: envs, DrQ-v2, replay; patchail: the imitation update")
+    parser.add_argument("--only", choices=["all", "foundation", "patchail", "experts"], default="all",
+                        help="foundation: envs, DrQ-v2, replay; patchail: the imitation update; "
+                             "experts: the state DDPG update")
     args = parser.parse_args()
     reps = 3 if args.quick else 10
     env_steps = 100 if args.quick else 500
@@ -140,6 +169,14 @@ def main() -> None:
 
     from patchail.envs import PAPER_TASKS
 
+    if args.only in ("all", "experts"):
+        loop, fused = state_update_ms(False, reps), state_update_ms(True, reps)
+        put("state expert DDPG update ms (walker_walk, batch 256, hidden 256, 1 thread), per-tensor Adam", loop)
+        put("state expert DDPG update ms, fused Adam (what the agents use)", fused)
+        put("fused / per-tensor Adam update time", fused / loop, "{:.2f}x")
+    if args.only == "experts":
+        rows_out(rows, args, results)
+        return
     if args.only in ("all", "patchail"):
         pupd = {}
         for bs in (256, 64):
