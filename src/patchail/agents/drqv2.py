@@ -32,7 +32,7 @@ def sample_clipped(mean: torch.Tensor, std: float, clip: float, generator: torch
 
 def adam(params, lr: float) -> torch.optim.Adam:
     """Adam with the fused kernel: one pass over all parameters instead of a loop of small ops
-    per tensor (about 15 % of a state-based DDPG update on one CPU thread, docs/benchmarks.md)."""
+    per tensor (9 % off a state-based DDPG update on one CPU thread, docs/benchmarks.md)."""
     return torch.optim.Adam(params, lr=lr, fused=True)
 
 
