@@ -78,14 +78,13 @@ def state_update_ms(fused: bool, reps: int, task: str = "walker_walk") -> float:
     Adam the agents use or with torch's default per-tensor loop."""
     from patchail.agents import DrQV2Agent
     from patchail.config import make_config
-    from patchail.experts.policy import _observation_spec
+    from patchail.experts.policy import state_dim
 
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
         cfg = make_config("state-expert", task=task)
-        spec = _observation_spec(task)
-        dim = sum(int(np.prod(v.shape)) for v in spec.values())
+        dim = state_dim(task)
         agent = DrQV2Agent((dim,), 6, cfg)
         if not fused:
             for name in ("critic_opt", "actor_opt"):

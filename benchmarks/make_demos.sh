@@ -3,6 +3,7 @@
 #   bash benchmarks/make_demos.sh walker_stand finger_spin
 # Each task: `patchail expert` (state DDPG, stops at 95% of the paper's expert return or after
 # FRAMES frames, default 2M), then `patchail demos record` into $RUNS/<task>.npz and its summary.
+# Wall time and peak memory of each session of a task are appended to $RUNS/<task>.time.txt.
 # Copy a good file to src/patchail/assets/demos/<task>.npz and add its row to docs/demos.md.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -10,7 +11,7 @@ RUNS=${RUNS:-runs/experts}
 FRAMES=${FRAMES:-2000000}
 mkdir -p "$RUNS"
 for task in "$@"; do
-  OMP_NUM_THREADS=1 OMP_WAIT_POLICY=PASSIVE /usr/bin/time -v -o "$RUNS/$task.time.txt" \
+  OMP_NUM_THREADS=1 OMP_WAIT_POLICY=PASSIVE /usr/bin/time -a -v -o "$RUNS/$task.time.txt" \
     .venv/bin/patchail expert --task "$task" --out "$RUNS/$task" --frames "$FRAMES" --no-progress \
     >> "$RUNS/$task.log" 2>&1
   tail -n 2 "$RUNS/$task.log"

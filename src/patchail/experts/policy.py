@@ -29,8 +29,7 @@ class StatePolicyExpert:
         if cfg.obs_type != "states":
             raise ValueError(f"{self.run_dir}: not a state-based run (obs_type {cfg.obs_type!r})")
         state = load_checkpoint(self.run_dir / CHECKPOINT_NAME)
-        state_dim = sum(int(np.prod(v.shape)) for v in _observation_spec(cfg.task).values())
-        self.agent = DrQV2Agent((state_dim,), physics.model.nu, cfg.replace(device="cpu"))
+        self.agent = DrQV2Agent((state_dim(cfg.task),), physics.model.nu, cfg.replace(device="cpu"))
         self.agent.load_state_dict(state["agent"])
         self.agent.train(False)
         self.repeat = cfg.action_repeat
@@ -51,6 +50,11 @@ class StatePolicyExpert:
     def describe(self) -> dict:
         return {"kind": self.kind, "run": str(self.run_dir), "trained_frames": self.frames,
                 "last_eval_return": self.eval_return, "action_repeat": self.repeat}
+
+
+def state_dim(task: str) -> int:
+    """Length of the task's flattened low-dimensional observation (what a state expert sees)."""
+    return sum(int(np.prod(v.shape)) for v in _observation_spec(task).values())
 
 
 def _observation_spec(task: str):
