@@ -173,8 +173,10 @@ def test_stop_return_ends_the_run_at_the_first_evaluation_that_reaches_it(finish
     assert [(int(r["frame"]), float(r["return"])) for r in read_csv(out / "eval.csv")] == \
         [(f, r) for f, r in ref if f <= stop_frame]
     assert counters(out)["frame"] == stop_frame
+    written = (out / "checkpoint.pt").stat().st_mtime_ns
     rl(out, "--frames", "3000", "--set", f"stop_return={target}")  # a stopped run stays stopped
     assert counters(out)["frame"] == stop_frame
+    assert (out / "checkpoint.pt").stat().st_mtime_ns == written  # and is not rewritten
 
 
 def test_stop_return_is_refused_for_imitation():

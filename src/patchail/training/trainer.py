@@ -232,7 +232,7 @@ class Trainer:
             if resumed:
                 bar.write(f"resumed from {self.checkpoint_path} at frame {self.c.frame}")
         session_start = time.perf_counter()
-        elapsed_base = self.c.elapsed
+        elapsed_base, session_frame = self.c.elapsed, self.c.frame
         log_t, log_frame = session_start, self.c.frame
         episode_return, last_return = 0.0, float("nan")
         obs = None
@@ -278,8 +278,10 @@ class Trainer:
                     if self.c.frame >= self.c.next_checkpoint or self.c.frame >= cfg.frames:
                         self.c.next_checkpoint = self.c.frame + cfg.checkpoint_every_frames
                         self.save()
-            if (self.c.frame >= cfg.frames and obs is not None) or self.reached_stop_return():
-                self.save()  # the budget ended mid-episode, or the evaluated policy is the result: keep it
+            # the loop ended mid-episode (budget or stop return), or an episode end's evaluation reached the
+            # stop return between checkpoints: keep that state. A rerun of an ended run writes nothing.
+            if obs is not None or (self.c.frame > session_frame and self.reached_stop_return()):
+                self.save()
         finally:
             if bar is not None:
                 bar.close()
