@@ -20,6 +20,20 @@ def test_patch_grid_and_receptive_field_match_paper(kernel, patches, rf):
     assert out.shape == (2, patches, patches)
 
 
+@pytest.mark.parametrize("kernel", [4, 1])
+def test_uint8_pixels_give_the_logits_of_the_same_float_pixels(kernel):
+    # uint8 input takes a fused path (x - 127.5 into weights / 255), padding included
+    torch.manual_seed(0)
+    disc = PatchDiscriminator(6, kernel_size=kernel)
+    x = torch.randint(0, 256, (3, 6, 20, 20), dtype=torch.uint8)
+    with torch.no_grad():
+        ref = disc(x.float())
+        torch.testing.assert_close(disc(x), ref, rtol=1e-5, atol=1e-6)
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            low = disc(x).float()
+    assert (low - ref).abs().max() < 0.05 * ref.abs().max()
+
+
 def test_atari_variant():
     disc = PatchDiscriminator(8, variant="atari")
     assert patch_grid(disc, 84) == (19, 34)
