@@ -124,6 +124,27 @@ def test_no_pair_judges_the_observation_reached():
     torch.testing.assert_close(reward, agent.logits(seq[:, 1]).flatten(1).mean(1))
 
 
+@pytest.mark.parametrize("pair", [True, False])
+def test_disc_frames_judges_only_the_newest_frames(pair):
+    agent, _ = agent_for("patchail", disc_pair=pair, disc_frames=1)
+    assert agent.disc.in_channels == (6 if pair else 3)
+    seq, weights = fake_batch(2, weights=torch.tensor([[1.0, 0.0, 0.0]] * 2))
+    reward, _ = agent.relabel(seq, weights, pixels(2, 3, 9))
+    newest = seq[:, 1, -3:] if not pair else torch.cat([seq[:, 0, -3:], seq[:, 1, -3:]], 1)
+    torch.testing.assert_close(reward, agent.logits(newest).flatten(1).mean(1))
+    # older frames do not matter
+    older = seq.clone()
+    older[:, :, :6] = 255 - older[:, :, :6]
+    torch.testing.assert_close(agent.relabel(older, weights, pixels(2, 3, 9))[0], reward)
+
+
+def test_disc_frames_is_validated():
+    with pytest.raises(ConfigError, match="'disc_frames' must be in 0..frame_stack"):
+        make_config("smoke", method="patchail", disc_frames=4)
+    with pytest.raises(ConfigError, match="'disc_frames' is for the patch methods"):
+        make_config("smoke", method="indep-enc", disc_frames=1)
+
+
 def test_patchail_b_scales_the_whole_reward():
     agent, _ = agent_for("patchail-b")
     seq, w = fake_batch(3)
@@ -200,10 +221,10 @@ def test_every_method_runs_end_to_end(method, tmp_path):
 def test_ablation_flags_reach_the_config(tmp_path):
     out = tmp_path / "abl"
     train(out, "patchail-b", "--aggregation", "max", "--reward", "logd", "--kernel-size", "3", "--no-pair",
-          "--similarity", "nearest", "--disc-aug", "randaugment", frames=600)
+          "--similarity", "nearest", "--disc-aug", "randaugment", "--disc-frames", "2", frames=600)
     cfg = json.loads((out / "config.json").read_text())
     assert (cfg["aggregation"], cfg["reward_kind"], cfg["disc_kernel_size"], cfg["disc_pair"], cfg["similarity"],
-            cfg["disc_aug"]) == ("max", "logd", 3, False, "nearest", "randaugment")
+            cfg["disc_aug"], cfg["disc_frames"]) == ("max", "logd", 3, False, "nearest", "randaugment", 2)
 
 
 def counters(out):

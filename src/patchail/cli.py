@@ -77,7 +77,7 @@ def cmd_rl(args) -> int:
 #: ``patchail train`` flags -> config keys.
 TRAIN_FLAGS = {"method": "method", "demos": "demos", "episodes": "episodes", "aggregation": "aggregation",
                "reward": "reward_kind", "kernel_size": "disc_kernel_size", "similarity": "similarity",
-               "disc_aug": "disc_aug", "bc_weight": "bc_weight"}
+               "disc_aug": "disc_aug", "bc_weight": "bc_weight", "disc_frames": "disc_frames"}
 
 
 def cmd_train(args) -> int:
@@ -308,6 +308,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--reward", choices=["airl", "gail", "logd"], help="reward transform h (default airl)")
     p.add_argument("--kernel-size", type=int, help="patch discriminator kernel size (default 4; 1: pixel-level)")
     p.add_argument("--no-pair", action="store_true", help="discriminator judges single observations, not (s, s')")
+    p.add_argument("--disc-frames", type=int, metavar="F",
+                   help="patch discriminator sees only the newest F frames of each observation (default all)")
     p.add_argument("--similarity", choices=["mean", "nearest"], help="PatchAIL-W/B similarity (default mean)")
     p.add_argument("--disc-aug", choices=["shift", "cutout", "crop_resize", "randaugment", "none"],
                    help="discriminator augmentation (default shift)")

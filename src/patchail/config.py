@@ -72,6 +72,8 @@ class Config:
     disc_kernel_size: int = _f(4, "patch discriminator kernel size (1: pixel-level patches)")
     disc_width: int = _f(32, "patch discriminator channels (w, 2w, 4w, 1); the paper's is 32")
     disc_pair: bool = _f(True, "discriminator judges (s, s') pairs; false: the observation reached, s'")
+    disc_frames: int = _f(0, "newest frames of each observation the patch discriminator sees (0: all "
+                             "frame_stack; 1 with disc_pair=false: the pose alone, no motion)")
     disc_aug: str = _f("shift", "discriminator augmentation: shift, cutout, crop_resize, randaugment, none")
     disc_lr: float = _f(1e-4, "Adam learning rate of the discriminator")
     disc_batch_size: int = _f(256, "expert and agent samples per discriminator step (each)")
@@ -143,6 +145,12 @@ class Config:
         for key, allowed in choices.items():
             if getattr(self, key) not in allowed:
                 raise ConfigError(f"config key {key!r} must be one of {', '.join(allowed)}, got {getattr(self, key)!r}")
+        if not 0 <= self.disc_frames <= self.frame_stack:
+            raise ConfigError(f"config key 'disc_frames' must be in 0..frame_stack ({self.frame_stack}), "
+                              f"got {self.disc_frames}")
+        if self.disc_frames and self.method in ("shared-enc", "indep-enc"):
+            raise ConfigError(f"config key 'disc_frames' is for the patch methods; {self.method} judges whole "
+                              "observations through an encoder")
         if self.method != "rl" and self.obs_type != "pixels":
             raise ConfigError(f"config key 'obs_type' must be pixels for imitation (method {self.method!r})")
 

@@ -52,12 +52,13 @@ class ImitationAgent(DrQV2Agent):
         self.metric_keys = self.metric_keys + self.disc_metric_keys
         channels, size = obs_shape[0], obs_shape[1]
         n_obs = 2 if cfg.disc_pair else 1
+        self.disc_channels = channels // cfg.frame_stack * cfg.disc_frames if cfg.disc_frames else channels
         self.feature_encoder = None
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(cfg.seed + 7919)  # independent of the learner's initial weights
             if cfg.method in PATCH_METHODS:
                 w = cfg.disc_width
-                disc = PatchDiscriminator(n_obs * channels, cfg.disc_kernel_size, channels=(w, 2 * w, 4 * w))
+                disc = PatchDiscriminator(n_obs * self.disc_channels, cfg.disc_kernel_size, channels=(w, 2 * w, 4 * w))
             elif cfg.method == "shared-enc":
                 disc = LatentDiscriminator(self.encoder.repr_dim, cfg.disc_hidden_dim, cfg.feature_dim, cfg.disc_pair)
                 if cfg.feature_target_every_steps > 0:
@@ -75,7 +76,11 @@ class ImitationAgent(DrQV2Agent):
     # ------------------------------------------------------------------ discriminator input
     def pixel_pairs(self, obs: torch.Tensor, next_obs: torch.Tensor) -> torch.Tensor:
         """``(B, 3k, H, W)`` x 2 -> the pixels the discriminator judges: ``(B, 6k, H, W)`` pairs, or
-        ``next_obs`` alone for ``disc_pair=False``."""
+        ``next_obs`` alone for ``disc_pair=False``; with ``disc_frames=f`` only the newest ``f``
+        frames of each (``(B, 6f, H, W)`` / ``(B, 3f, H, W)``)."""
+        c = self.disc_channels
+        if c != obs.shape[1]:
+            obs, next_obs = obs[:, -c:], next_obs[:, -c:]
         return torch.cat([obs, next_obs], 1) if self.cfg.disc_pair else next_obs
 
     def disc_input(self, pixels: torch.Tensor) -> torch.Tensor:
