@@ -106,7 +106,7 @@ class PatchDiscriminator(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if x.is_floating_point():
-            return self.logits_from_scaled(scaled_nhwc(x))
+            return self.logits_from_scaled(to_unit_range(x))
         # uint8: the first convolution takes x - 127.5 with its weights divided by 255, which is
         # (x / 255 - 0.5) convolved, zero padding included. One cast-and-shift pass instead of
         # three; x - 127.5 is exact in bf16 (half-integers below 128 need 8 significant bits).
@@ -123,17 +123,6 @@ class PatchDiscriminator(nn.Module):
             if isinstance(mod, nn.LeakyReLU):
                 out.append(h)
         return out
-
-
-def scaled_nhwc(x: torch.Tensor) -> torch.Tensor:
-    """Pixels -> ``[-0.5, 0.5]`` in channels-last layout, cast once (to the autocast dtype under
-    autocast: the convolutions would cast to it anyway, and the batch is memory-bound here)."""
-    x = x.contiguous(memory_format=torch.channels_last)  # on uint8: a quarter of the bytes
-    if x.is_floating_point():
-        return to_unit_range(x)
-    device = x.device.type
-    dtype = torch.get_autocast_dtype(device) if torch.is_autocast_enabled(device) else torch.float32
-    return x.to(dtype).mul_(1.0 / 255.0).sub_(0.5)
 
 
 def centred_nhwc(x: torch.Tensor) -> torch.Tensor:
