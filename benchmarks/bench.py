@@ -127,6 +127,21 @@ def patchail_update_ms(preset: str, bs: int, precision: str, reps: int, method: 
     return 1000 * timeit(lambda: agent.update(batch, expert, 10_000), reps, warmup=1)
 
 
+def disc_forward_ms(fused: bool, reps: int) -> float:
+    """The cpu preset's relabelling forward: the patch discriminator (16/32/64) on 384 uint8 pairs
+    at 64 px in bf16, through the fused uint8 path or as float pixels (the unfused scaling)."""
+    from patchail.rewards import PatchDiscriminator
+
+    disc = PatchDiscriminator(18, channels=(16, 32, 64))
+    x = torch.randint(0, 256, (384, 18, 64, 64), generator=torch.Generator().manual_seed(0), dtype=torch.uint8)
+
+    def run():
+        with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
+            disc(x if fused else x.to(torch.bfloat16))
+
+    return 1000 * timeit(run, reps)
+
+
 def filled_replay(steps: int, size: int = 84):
     from patchail.data import ReplayBuffer
 
@@ -189,6 +204,12 @@ def main() -> None:
         for method in ("patchail", "patchail-w", "shared-enc", "indep-enc"):
             put(f"{method} update ms, cpu preset (64px, batch 128, disc batch 64, bf16)",
                 patchail_update_ms("cpu", 128, "bf16", reps, method=method))
+        put("patchail update ms, cpu preset, pose discriminator (--no-pair --disc-frames 1)",
+            patchail_update_ms("cpu", 128, "bf16", reps, disc_pair=False, disc_frames=1))
+        plain, fused = disc_forward_ms(False, reps), disc_forward_ms(True, reps)
+        put("patch discriminator forward ms, 384 pairs at 64px, bf16, float pixels (unfused scaling)", plain)
+        put("patch discriminator forward ms, same, uint8 pixels (fused into the first convolution)", fused)
+        put("fused / unfused discriminator forward time", fused / plain, "{:.2f}x")
     if args.only == "patchail":
         rows_out(rows, args, results)
         return
