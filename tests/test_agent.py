@@ -32,12 +32,16 @@ def test_encoder_geometry_matches_paper():
     assert out.shape == (2, 39200)
 
 
-def test_folded_input_scaling_is_exact():
+@pytest.mark.parametrize("padding", [0, 1])
+def test_folded_input_scaling_is_exact(padding):
     torch.manual_seed(0)
-    conv = torch.nn.Conv2d(9, 4, 3, stride=2)
+    conv = torch.nn.Conv2d(9, 4, 3, stride=2, padding=padding)
     x = torch.randint(0, 256, (2, 9, 11, 11), dtype=torch.uint8)
     expected = conv(to_unit_range(x))
     torch.testing.assert_close(scaled_first_conv(conv, x), expected, rtol=1e-5, atol=1e-5)
+    floats = x.float()
+    scaled_first_conv(conv, floats)
+    assert torch.equal(floats, x.float())  # the caller's tensor is not shifted in place
 
 
 def test_random_shift_equals_pad_and_crop():

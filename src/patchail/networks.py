@@ -74,8 +74,11 @@ def scaled_first_conv(conv: nn.Conv2d, obs: torch.Tensor) -> torch.Tensor:
     """``conv(obs / 255 - 0.5)`` for pixel input, without materialising the scaled image.
 
     The affine input scaling is folded into the weights (``W / 255``, ``b - 0.5 * sum W``), which
-    is exact for zero padding-free convolutions and saves two full passes over the batch. The
-    pixels are cast once, straight to the autocast dtype when autocast is on.
+    is exact for padding-free convolutions and saves two full passes over the batch. With zero
+    padding the bias cannot absorb the shift (padded pixels must read 0, not -0.5), so the input
+    is centred, ``obs - 127.5`` (exact in bf16 for integer pixels: half-integers below 128 need 8
+    significant bits), and convolved with ``W / 255``: one pass fewer than scaling. The pixels are
+    cast once, straight to the autocast dtype when autocast is on.
     """
     if obs.dtype.is_floating_point and not torch.is_autocast_enabled(obs.device.type):
         dtype = obs.dtype
@@ -83,9 +86,11 @@ def scaled_first_conv(conv: nn.Conv2d, obs: torch.Tensor) -> torch.Tensor:
         dtype = torch.get_autocast_dtype(obs.device.type)
     else:
         dtype = torch.float32
-    if conv.padding != (0, 0) and conv.padding != 0:
-        return conv(to_unit_range(obs).to(dtype))
     weight = conv.weight / 255.0
+    if conv.padding != (0, 0) and conv.padding != 0:
+        centred = obs.to(dtype, copy=True).sub_(127.5)  # copy: never shift the caller's tensor
+        return F.conv2d(centred, weight.to(dtype), conv.bias.to(dtype), conv.stride, conv.padding, conv.dilation,
+                        conv.groups)
     bias = conv.bias - 0.5 * conv.weight.sum(dim=(1, 2, 3))
     return F.conv2d(obs.to(dtype), weight.to(dtype), bias.to(dtype), conv.stride, 0, conv.dilation, conv.groups)
 

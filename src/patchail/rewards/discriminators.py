@@ -15,9 +15,8 @@ from dataclasses import dataclass
 
 import torch
 from torch import nn
-from torch.nn import functional as F
 
-from patchail.networks import Encoder, mlp, to_unit_range, trunk
+from patchail.networks import Encoder, mlp, scaled_first_conv, to_unit_range, trunk
 
 
 @dataclass(frozen=True)
@@ -107,12 +106,8 @@ class PatchDiscriminator(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if x.is_floating_point():
             return self.logits_from_scaled(to_unit_range(x))
-        # uint8: the first convolution takes x - 127.5 with its weights divided by 255, which is
-        # (x / 255 - 0.5) convolved, zero padding included. One cast-and-shift pass instead of
-        # three; x - 127.5 is exact in bf16 (half-integers below 128 need 8 significant bits).
-        first = self.net[0]
-        h = centred_nhwc(x)
-        h = F.conv2d(h, first.weight * (1.0 / 255.0), first.bias, first.stride, first.padding)
+        # uint8: the input scaling is folded into the first convolution (one cast-and-shift pass)
+        h = scaled_first_conv(self.net[0], x.contiguous(memory_format=torch.channels_last))
         return self.net[1:](h).squeeze(1)
 
     def feature_maps(self, x: torch.Tensor) -> list[torch.Tensor]:
@@ -123,13 +118,6 @@ class PatchDiscriminator(nn.Module):
             if isinstance(mod, nn.LeakyReLU):
                 out.append(h)
         return out
-
-
-def centred_nhwc(x: torch.Tensor) -> torch.Tensor:
-    """uint8 pixels -> ``x - 127.5`` in channels-last layout, in the autocast dtype (fp32 without)."""
-    device = x.device.type
-    dtype = torch.get_autocast_dtype(device) if torch.is_autocast_enabled(device) else torch.float32
-    return x.contiguous(memory_format=torch.channels_last).to(dtype).sub_(127.5)
 
 
 def patch_grid(discriminator: PatchDiscriminator, image_size: int) -> tuple[int, int]:
