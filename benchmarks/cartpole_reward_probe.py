@@ -28,9 +28,11 @@ def windows(values: np.ndarray, width: int = 10) -> str:
 
 
 def pair_reward(agent, obs: np.ndarray, next_obs: np.ndarray) -> float:
-    with torch.no_grad():
-        pixels = agent.pixel_pairs(torch.from_numpy(obs[None]), torch.from_numpy(next_obs[None]))
-        return agent.pair_rewards(pixels, None)[0].item()
+    """The learner's reward of one pair of stacked observations ``(3k, H, W)``."""
+    from patchail.explain.run import Samples, learner_rewards
+
+    pair = Samples("pair", torch.from_numpy(obs[None]), torch.from_numpy(next_obs[None]))
+    return learner_rewards(agent, pair, None).item()
 
 
 def free_motion_reward(env, agent, angle: float, speed: float, repeat: int) -> float:
