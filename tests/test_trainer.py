@@ -179,6 +179,35 @@ def test_stop_return_ends_the_run_at_the_first_evaluation_that_reaches_it(finish
     assert (out / "checkpoint.pt").stat().st_mtime_ns == written  # and is not rewritten
 
 
+def test_minutes_budget_stops_the_run_with_a_final_evaluation_and_resumes_with_more(tmp_path):
+    out = tmp_path / "timed"
+    proc = rl(out, "--frames", "1000000", "--minutes", "0.1")
+    assert "stopped by the --minutes wall-time budget" in proc.stdout
+    first = counters(out)
+    assert 0 < first["frame"] < 1_000_000
+    state = load_checkpoint(out / "checkpoint.pt")
+    assert 6.0 <= state["counters"]["elapsed"] < 60.0
+    evals = read_csv(out / "eval.csv")
+    assert int(evals[-1]["frame"]) == first["frame"]  # measured where the budget ended
+    assert json.loads((out / "config.json").read_text())["max_minutes"] == 0.1
+    written = (out / "checkpoint.pt").stat().st_mtime_ns
+    rl(out, "--frames", "1000000", "--minutes", "0.1")  # a spent budget stays spent
+    assert counters(out) == first and (out / "checkpoint.pt").stat().st_mtime_ns == written
+    rl(out, "--frames", "1000000", "--minutes", "0.15")  # the budget counts every session of the run
+    second = counters(out)
+    assert second["frame"] > first["frame"]
+    assert 9.0 <= load_checkpoint(out / "checkpoint.pt")["counters"]["elapsed"] < 60.0
+    frames = [int(r["frame"]) for r in read_csv(out / "eval.csv")]
+    assert frames == sorted(set(frames)) and frames[-1] == second["frame"]
+
+
+def test_negative_minutes_are_refused():
+    from patchail.config import ConfigError
+
+    with pytest.raises(ConfigError, match="'max_minutes' must be >= 0"):
+        make_config("smoke", max_minutes=-1.0)
+
+
 def test_stop_return_is_refused_for_imitation():
     from patchail.config import ConfigError
 

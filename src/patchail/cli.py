@@ -31,6 +31,9 @@ def _add_run_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--task", required=True, help="dm_control task, e.g. cartpole_swingup")
     p.add_argument("--preset", default="cpu", choices=sorted(PRESETS), help="hyperparameter preset (default: cpu)")
     p.add_argument("--frames", type=int, help="total environment frames (physics control steps)")
+    p.add_argument("--minutes", type=float, metavar="M",
+                   help="wall-time budget: stop after M minutes of training (over all sessions of the run), "
+                        "with a final evaluation there")
     p.add_argument("--seed", type=int, default=0, help="seed of every random source (default 0)")
     p.add_argument("--out", type=Path, help="run directory (default runs/<command>/<task>/seed<S>)")
     p.add_argument("--device", help="cpu or cuda")
@@ -46,6 +49,8 @@ def _config_from_args(args, **flag_overrides) -> "Config":  # noqa: F821
     for key in ("frames", "device", "precision"):
         if getattr(args, key) is not None:
             overrides[key] = getattr(args, key)
+    if args.minutes is not None:
+        overrides["max_minutes"] = args.minutes
     overrides["task"] = args.task
     overrides["seed"] = args.seed
     return make_config(args.preset, **overrides)
@@ -64,12 +69,16 @@ def _run(trainer_cls, cfg, out: Path | None, kind: str, progress: bool) -> tuple
         trainer.close()
 
 
+def _budget_note(summary: dict) -> str:
+    return " (stopped by the --minutes wall-time budget)" if summary.get("timed_out") else ""
+
+
 def cmd_rl(args) -> int:
     from patchail.training.trainer import Trainer
 
     cfg = _config_from_args(args)
     out, summary = _run(Trainer, cfg, args.out, "rl", progress=not args.no_progress)
-    print(f"done: {summary['frame']} frames, last eval return {summary['eval_return']:.1f}, "
+    print(f"done: {summary['frame']} frames{_budget_note(summary)}, last eval return {summary['eval_return']:.1f}, "
           f"{summary['elapsed_s'] / 60:.1f} min; run directory {out}")
     return 0
 
@@ -94,8 +103,9 @@ def cmd_train(args) -> int:
         raise UsageError(f"--demos {args.demos}: no such file")
     cfg = _config_from_args(args, **overrides)
     out, summary = _run(ImitationTrainer, cfg, args.out, cfg.method, progress=not args.no_progress)
-    print(f"done: {cfg.method} {summary['frame']} frames, last eval return (true reward, never used for "
-          f"learning) {summary['eval_return']:.1f}, {summary['elapsed_s'] / 60:.1f} min; run directory {out}")
+    print(f"done: {cfg.method} {summary['frame']} frames{_budget_note(summary)}, last eval return (true reward, "
+          f"never used for learning) {summary['eval_return']:.1f}, {summary['elapsed_s'] / 60:.1f} min; "
+          f"run directory {out}")
     return 0
 
 

@@ -95,6 +95,8 @@ class Config:
     checkpoint_every_frames: int = _f(50_000, "frames between checkpoints (taken at episode ends)")
     stop_return: float = _f(0.0, "rl only (experts): stop once an evaluation's mean true return reaches this "
                                  "(0: train for all frames)")
+    max_minutes: float = _f(0.0, "stop once the run's wall time over all its sessions reaches this many minutes, "
+                                 "with a final evaluation there (0: no limit)")
 
     # ------------------------------------------------------------------
     def validate(self) -> "Config":
@@ -108,7 +110,7 @@ class Config:
                 raise ConfigError(f"config key {key!r} must be > 0, got {getattr(self, key)!r}")
         for key in ["exploration_steps", "eval_episodes", "aug_pad", "num_threads", "seed", "actor_preact_penalty",
                     "episodes", "gp_coef", "bc_weight", "feature_target_every_steps", "sim_lambda",
-                    "stop_return"]:
+                    "stop_return", "max_minutes"]:
             if getattr(self, key) < 0:
                 raise ConfigError(f"config key {key!r} must be >= 0, got {getattr(self, key)!r}")
         if self.obs_type == "pixels" and self.image_size < 15:

@@ -31,7 +31,7 @@ from patchail.training.checkpoint import CHECKPOINT_NAME, load_checkpoint, save_
 from patchail.training.logger import CSVLog
 
 #: Keys that may differ when resuming: training longer is allowed.
-RESUMABLE_CHANGES = ("frames", "stop_return")
+RESUMABLE_CHANGES = ("frames", "stop_return", "max_minutes")
 
 
 class RunDirError(RuntimeError):
@@ -48,6 +48,7 @@ class Counters:
     next_checkpoint: int = 0
     elapsed: float = 0.0  # wall seconds over all sessions of this run
     last_eval_return: float = float("nan")
+    last_eval_frame: int = -1
 
 
 def check_compatible(cfg: Config, old: dict[str, Any], where: str) -> None:
@@ -208,7 +209,7 @@ class Trainer:
                   "return_std": float(np.std(returns)), "episodes": len(returns)}
         self.eval_log.write(result)
         self.tb.add_scalar("eval/return", result["return"], self.c.frame)
-        self.c.last_eval_return = result["return"]
+        self.c.last_eval_return, self.c.last_eval_frame = result["return"], self.c.frame
         return result
 
     # ------------------------------------------------------------------ the loop
@@ -219,6 +220,10 @@ class Trainer:
     def reached_stop_return(self) -> bool:
         """True once the last evaluation reached ``cfg.stop_return`` (experts stop there)."""
         return self.cfg.stop_return > 0 and self.c.last_eval_return >= self.cfg.stop_return
+
+    def out_of_time(self) -> bool:
+        """True once the run's wall time over all its sessions reached ``cfg.max_minutes``."""
+        return self.cfg.max_minutes > 0 and self.c.elapsed >= 60.0 * self.cfg.max_minutes
 
     def run(self) -> dict[str, Any]:
         cfg = self.cfg
@@ -241,7 +246,7 @@ class Trainer:
                 self.evaluate()
                 self.c.next_eval = cfg.eval_every_frames
             every = cfg.eval_every_frames
-            while self.c.frame < cfg.frames and not self.reached_stop_return():
+            while self.c.frame < cfg.frames and not self.reached_stop_return() and not self.out_of_time():
                 if obs is None:
                     obs, _ = self.env.reset()
                     self.replay.add_first(obs)
@@ -278,9 +283,12 @@ class Trainer:
                     if self.c.frame >= self.c.next_checkpoint or self.c.frame >= cfg.frames:
                         self.c.next_checkpoint = self.c.frame + cfg.checkpoint_every_frames
                         self.save()
-            # the loop ended mid-episode (budget or stop return), or an episode end's evaluation reached the
-            # stop return between checkpoints: keep that state. A rerun of an ended run writes nothing.
-            if obs is not None or (self.c.frame > session_frame and self.reached_stop_return()):
+            timed_out = self.c.frame > session_frame and self.out_of_time()
+            if timed_out and self.c.last_eval_frame != self.c.frame:
+                self.evaluate()  # the wall-time budget ended between evaluations: measure where it stopped
+            # the loop ended mid-episode (a budget or the stop return), or an episode end's evaluation reached
+            # the stop return between checkpoints: keep that state. A rerun of an ended run writes nothing.
+            if obs is not None or timed_out or (self.c.frame > session_frame and self.reached_stop_return()):
                 self.save()
         finally:
             if bar is not None:
@@ -289,7 +297,7 @@ class Trainer:
                 self._tb.flush()
         return {"frame": self.c.frame, "step": self.c.step, "episode": self.c.episode,
                 "replay_steps": self.replay.num_steps, "eval_return": self.c.last_eval_return,
-                "elapsed_s": self.c.elapsed}
+                "elapsed_s": self.c.elapsed, "timed_out": self.out_of_time()}
 
     def close(self) -> None:
         self.env.close()
