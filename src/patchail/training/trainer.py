@@ -52,7 +52,7 @@ class Counters:
 
 
 def check_compatible(cfg: Config, old: dict[str, Any], where: str) -> None:
-    """Raise :class:`RunDirError` if ``old`` (a config dict) differs from ``cfg`` beyond ``frames``."""
+    """Raise :class:`RunDirError` if ``old`` (a config dict) differs from ``cfg`` beyond ``RESUMABLE_CHANGES``."""
     new_d = cfg.to_dict()
     defaults = Config().to_dict()  # keys added to Config after the old run was written
     diff = sorted(k for k in new_d if new_d[k] != old.get(k, defaults[k]) and k not in RESUMABLE_CHANGES)
