@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Set up a fresh machine and run the main job: PatchAIL on cartpole_swingup from the bundled
-# 10 expert demonstrations, `cpu` preset (about an hour on 2 CPU cores). Extra arguments go to
+# 10 expert demonstrations, `cpu` preset (200K frames, about 80 minutes on 2 CPU cores). Extra arguments go to
 # `patchail train`. Run it again to resume.
 set -euo pipefail
 cd "$(dirname "$0")/.."

@@ -42,3 +42,18 @@ def test_coerce_types():
     assert coerce("fast_render", "true") is True
     with pytest.raises(ConfigError, match="'batch_size' expects int"):
         coerce("batch_size", "many")
+
+
+@pytest.mark.parametrize("method,pair,frames_seen", [("patchail", False, 1), ("patchail-w", False, 1),
+                                                      ("patchail-b", False, 1), ("shared-enc", True, 0),
+                                                      ("indep-enc", True, 0)])
+def test_cpu_preset_imitation_defaults(method, pair, frames_seen):
+    c = make_config("cpu", method=method)
+    assert (c.frames, c.std_schedule, c.update_every_steps) == (200_000, "linear(1.0,0.1,25000)", 2)
+    assert (c.disc_pair, c.disc_frames, c.disc_width) == (pair, frames_seen, 8)
+    # explicit values win over the preset's method defaults; other presets and rl keep theirs
+    assert make_config("cpu", method=method, frames=5000, disc_pair=True, disc_frames=0).frames == 5000
+    p = make_config("paper", method=method)
+    assert (p.frames, p.disc_pair, p.disc_frames, p.std_schedule) == (1_000_000, True, 0, "linear(1.0,0.1,500000)")
+    r = make_config("cpu")
+    assert (r.frames, r.disc_pair, r.disc_frames, r.std_schedule) == (100_000, True, 0, "linear(1.0,0.1,5000)")

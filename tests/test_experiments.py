@@ -184,3 +184,13 @@ def test_ray_backend_runs_a_tiny_sweep(tmp_path):
     runs = collect_runs(out)
     assert sorted(r.seed for r in runs) == [1, 2] and all(r.state == "finished" for r in runs)
     assert all(sorted(r.evals) == [0, 200] for r in runs)
+
+
+def test_pair_grid_is_the_papers_ablation_on_the_cpu_preset():
+    """cpu's patch methods default to the newest frame only; the grid's runs see whole stacks."""
+    from patchail.config import make_config
+
+    configs = [make_config("cpu", method="patchail", **o) for o in GRIDS["pair"]]
+    assert [(c.disc_pair, c.disc_frames) for c in configs] == [(True, 0), (False, 0)]
+    names = [r.name for r in plan_sweep(["cartpole_swingup"], ["patchail"], [1], grid="pair")]
+    assert names[0] == "cartpole_swingup/patchail+disc_frames=0,disc_pair=true/seed1"

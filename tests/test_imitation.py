@@ -284,3 +284,19 @@ def test_wrong_task_demos_and_missing_actions_are_refused(tmp_path):
     path = save_demos(Demos(meta=meta, episode_steps=np.array([20, 20]), frames=frames), tmp_path / "obs_only.npz")
     proc = train(tmp_path / "bc", "bc", "--demos", str(path), check=False)
     assert proc.returncode == 2 and "needs expert actions" in proc.stderr
+
+
+@pytest.mark.parametrize("flags,expected", [([], (False, 1)), (["--pair"], (True, 0)), (["--no-pair"], (False, 0)),
+                                            (["--pair", "--disc-frames", "2"], (True, 2)),
+                                            (["--disc-frames", "3"], (False, 3))])
+def test_pair_flags_give_the_paper_discriminators_on_the_cpu_preset(flags, expected):
+    """cpu defaults to the pose discriminator; --pair / --no-pair are the paper's, on whole frame stacks."""
+    from patchail.cli import _config_from_args, build_parser, train_overrides
+
+    parser = build_parser()
+    args = parser.parse_args(["train", "--method", "patchail", "--task", "cartpole_swingup", "--preset", "cpu",
+                              *flags])
+    cfg = _config_from_args(args, **train_overrides(args))
+    assert (cfg.disc_pair, cfg.disc_frames) == expected
+    with pytest.raises(SystemExit):  # argparse: not allowed together
+        parser.parse_args(["train", "--method", "patchail", "--task", "cartpole_swingup", "--pair", "--no-pair"])

@@ -89,16 +89,24 @@ TRAIN_FLAGS = {"method": "method", "demos": "demos", "episodes": "episodes", "ag
                "disc_aug": "disc_aug", "bc_weight": "bc_weight", "disc_frames": "disc_frames"}
 
 
-def cmd_train(args) -> int:
-    from patchail.training.imitation import ImitationTrainer
-
+def train_overrides(args) -> dict:
+    """The config keys that `patchail train`'s own flags set (``--set`` and the run flags aside)."""
     overrides = {}
     for flag, key in TRAIN_FLAGS.items():
         value = getattr(args, flag)
         if value is not None:
             overrides[key] = str(value) if flag == "demos" else value
-    if args.no_pair:
-        overrides["disc_pair"] = False
+    if args.no_pair or args.pair:
+        # the paper's discriminators (its pair ablation): every frame of the stack, whatever the preset's default
+        overrides["disc_pair"] = bool(args.pair)
+        overrides.setdefault("disc_frames", 0)
+    return overrides
+
+
+def cmd_train(args) -> int:
+    from patchail.training.imitation import ImitationTrainer
+
+    overrides = train_overrides(args)
     if args.demos is not None and not Path(args.demos).is_file():
         raise UsageError(f"--demos {args.demos}: no such file")
     cfg = _config_from_args(args, **overrides)
@@ -317,9 +325,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--aggregation", choices=["mean", "max", "min", "median"], help="patch reward aggregation")
     p.add_argument("--reward", choices=["airl", "gail", "logd"], help="reward transform h (default airl)")
     p.add_argument("--kernel-size", type=int, help="patch discriminator kernel size (default 4; 1: pixel-level)")
-    p.add_argument("--no-pair", action="store_true", help="discriminator judges single observations, not (s, s')")
+    pair = p.add_mutually_exclusive_group()
+    pair.add_argument("--pair", action="store_true",
+                      help="the paper's discriminator: (s, s') pairs of whole frame stacks (the cpu preset's patch "
+                           "methods default to the pose discriminator)")
+    pair.add_argument("--no-pair", action="store_true",
+                      help="the paper's ablation: the discriminator judges the observation reached, s', alone")
     p.add_argument("--disc-frames", type=int, metavar="F",
-                   help="patch discriminator sees only the newest F frames of each observation (default all)")
+                   help="patch discriminator sees only the newest F frames of each observation (0: all; default "
+                        "all, and 1 with the cpu preset, whose patch methods judge the newest frame alone)")
     p.add_argument("--similarity", choices=["mean", "nearest"], help="PatchAIL-W/B similarity (default mean)")
     p.add_argument("--disc-aug", choices=["shift", "cutout", "crop_resize", "randaugment", "none"],
                    help="discriminator augmentation (default shift)")

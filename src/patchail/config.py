@@ -19,12 +19,21 @@ class ConfigError(ValueError):
 #: ``patchail train --method`` values.
 IMITATION_METHODS = ("patchail", "patchail-w", "patchail-b", "shared-enc", "indep-enc", "bc")
 AIL_METHODS = IMITATION_METHODS[:5]
+#: The methods with a patch discriminator (Eq. 4-10).
+PATCH_METHODS = IMITATION_METHODS[:3]
 #: Defaults that depend on the method (the paper's table), applied by :func:`make_config`.
 METHOD_DEFAULTS = {"patchail-w": {"sim_lambda": 1.3}, "patchail-b": {"sim_lambda": 0.5, "reward_scale": 0.5}}
 #: Per-preset changes for every imitation method (docs/presets.md): on 2 CPU cores one
 #: discriminator step with its gradient penalty plus the relabelling of 3 pairs per sample
 #: cost about 3x a DrQ-v2 update, so the cpu preset updates every 2 agent steps, as the paper does.
 IMITATION_PRESET_DEFAULTS = {"cpu": {"update_every_steps": 2}}
+#: Per-preset changes for the discriminator-based methods (docs/presets.md): in the cpu budget the
+#: imitation reward pays little before the pole is up, so they get twice the frames and their
+#: exploration noise decays over the whole run (25 000 agent steps = 200 000 frames at repeat 8).
+AIL_PRESET_DEFAULTS = {"cpu": {"frames": 200_000, "std_schedule": "linear(1.0,0.1,25000)"}}
+#: Per-preset changes for the patch methods: on cpu the patch discriminator judges the pose in the
+#: newest frame only (docs/imitation.md, "the pose discriminator"; docs/results.md says why).
+PATCH_PRESET_DEFAULTS = {"cpu": {"disc_pair": False, "disc_frames": 1}}
 
 
 def _f(default: Any, doc: str):
@@ -216,7 +225,7 @@ def _cpu() -> Config:
         checkpoint_every_frames=20_000,
         disc_lr=5e-4,
         disc_batch_size=64,
-        disc_width=16,
+        disc_width=8,
         disc_hidden_dim=256,
         feature_target_every_steps=1_000,
         bc_anneal_steps=5_000,
@@ -314,6 +323,10 @@ def make_config(preset: str = "paper", **overrides: Any) -> Config:
     method_defaults = dict(METHOD_DEFAULTS.get(method, {}))
     if method != "rl":
         method_defaults.update(IMITATION_PRESET_DEFAULTS.get(preset, {}))
+    if method in AIL_METHODS:
+        method_defaults.update(AIL_PRESET_DEFAULTS.get(preset, {}))
+    if method in PATCH_METHODS:
+        method_defaults.update(PATCH_PRESET_DEFAULTS.get(preset, {}))
     return base.replace(**{**method_defaults, **overrides}).validate()
 
 

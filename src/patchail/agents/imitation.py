@@ -21,12 +21,10 @@ import torch.nn.functional as F
 
 from patchail.agents.drqv2 import DrQV2Agent, adam
 from patchail.augment import disc_augment
-from patchail.config import Config, parse_schedule
+from patchail.config import PATCH_METHODS, Config, parse_schedule
 from patchail.rewards import (EncoderDiscriminator, LatentDiscriminator, PatchDiscriminator, aggregate_patch_rewards,
                               gradient_penalty, patch_discriminator_loss, patch_similarity, patchail_b_reward,
                               patchail_w_reward, reward_from_logits)
-
-PATCH_METHODS = ("patchail", "patchail-w", "patchail-b")
 
 
 def bc_loss(actor, h_expert: torch.Tensor, expert_action: torch.Tensor) -> torch.Tensor:

@@ -25,7 +25,8 @@ from patchail.training.checkpoint import atomic_write_bytes
 GRIDS: dict[str, list[dict[str, Any]]] = {
     "aggregation": [{"aggregation": a} for a in ("mean", "max", "min", "median")],
     "kernel-size": [{"disc_kernel_size": k} for k in (1, 2, 3, 4, 5, 8)],
-    "pair": [{"disc_pair": True}, {"disc_pair": False}],
+    # disc_frames=0: whole frame stacks, the paper's pair ablation on every preset (cpu defaults to 1)
+    "pair": [{"disc_pair": True, "disc_frames": 0}, {"disc_pair": False, "disc_frames": 0}],
     "demos": [{"episodes": k} for k in (10, 5, 1)],
     "disc-aug": [{"disc_aug": a} for a in ("shift", "cutout", "crop_resize", "randaugment", "none")],
     "similarity": [{"similarity": s} for s in ("mean", "nearest")],

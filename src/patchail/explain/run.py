@@ -127,7 +127,7 @@ def learner_rewards(agent, samples: Samples, expert_logits: torch.Tensor | None)
 def explain_samples(agent, samples: Samples, expert_logits, layer: int = -1, weighted: bool = False) -> dict:
     """Maps ``(N, H, W)`` of one sample set: ``reward`` (patch methods only), ``attention``, and
     ``gradcam`` (encoder-based methods), plus the scalar ``reward_scalar`` ``(N,)``."""
-    from patchail.agents.imitation import PATCH_METHODS
+    from patchail.config import PATCH_METHODS
 
     cfg = agent.cfg
     size = cfg.image_size
@@ -291,7 +291,7 @@ def explain_run(run_dir: str | Path, out: str | Path | None = None, demos: str |
                 weighted: bool = False, video: str = ".mp4", checkpoint: str | None = None,
                 seed: int = 0, log=print) -> dict:
     """Write the explanation pictures of a run; returns the summary (also ``summary.json``)."""
-    from patchail.agents.imitation import PATCH_METHODS
+    from patchail.config import PATCH_METHODS
 
     for kind in samples:
         if kind not in SAMPLE_KINDS:
