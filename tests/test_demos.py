@@ -262,6 +262,39 @@ def test_state_expert_trains_resumes_and_records(tmp_path):
     assert demos.meta["expert"]["trained_frames"] == 2000 and demos.actions.shape == (1000, 6)
 
 
+def test_interrupted_state_expert_records_from_its_latest_checkpoint(tmp_path):
+    """Expert training runs for hours: a killed one is still an expert, at its last checkpoint."""
+    import time
+
+    cli = [sys.executable, "-m", "patchail.cli"]
+    expert = tmp_path / "expert"
+    proc = subprocess.Popen(cli + ["expert", "--task", "walker_stand", "--frames", "1000000", "--out", str(expert),
+                                   "--set", "exploration_steps=300", "--set", "checkpoint_every_frames=1000",
+                                   "--set", "eval_every_frames=100000", "--no-progress"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 300
+        while not (expert / "checkpoint.pt").is_file():
+            assert proc.poll() is None and time.monotonic() < deadline, "no checkpoint from the expert run"
+            time.sleep(0.5)
+    finally:
+        proc.kill()
+        proc.wait()
+    demo = tmp_path / "ws.npz"
+    out = subprocess.run(cli + ["demos", "record", "--task", "walker_stand", "--expert", str(expert),
+                                "--episodes", "1", "--out", str(demo)], capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr
+    assert 1000 <= load_demos(demo, task="walker_stand").meta["expert"]["trained_frames"] < 1_000_000
+
+
+def test_record_from_state_expert_without_checkpoint_is_one_line(tmp_path):
+    (tmp_path / "expert.json").write_text(json.dumps({"task": "walker_stand", "kind": "state-ddpg", "run": "."}))
+    out = subprocess.run([sys.executable, "-m", "patchail.cli", "demos", "record", "--task", "walker_stand",
+                          "--expert", str(tmp_path), "--out", str(tmp_path / "d.npz")],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2 and "has no checkpoint.pt yet" in out.stderr and "Traceback" not in out.stderr
+
+
 def test_view_errors_are_one_line(tmp_path):
     cli = [sys.executable, "-m", "patchail.cli", "demos", "view", "--task", "cartpole_swingup"]
     for extra, message in ((["--out", str(tmp_path / "a.jpg")], "must end in .png, .mp4 or .gif"),

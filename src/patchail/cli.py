@@ -191,7 +191,12 @@ def _expert_factory(task: str, expert_dir: Path):
     if spec.get("kind") == "state-ddpg":
         from patchail.experts.policy import StatePolicyExpert
 
+        from patchail.training.checkpoint import CHECKPOINT_NAME
+
         run = (Path(expert_dir) / spec.get("run", ".")).resolve()
+        if not (run / CHECKPOINT_NAME).is_file():
+            raise UsageError(f"{run}: the state expert has no {CHECKPOINT_NAME} yet (its training saves one every "
+                             "checkpoint_every_frames); train it longer with `patchail expert`")
         return lambda physics: StatePolicyExpert(physics, run)
     raise UsageError(f"{path}: unknown expert kind {spec.get('kind')!r}")
 
@@ -215,6 +220,11 @@ def cmd_expert(args) -> int:
 
     split_task(args.task)
     out = args.out or Path("runs") / "experts" / args.task
+
+    def write_spec(directory: Path, spec: dict) -> None:
+        directory.mkdir(parents=True, exist_ok=True)
+        atomic_write_bytes(directory / "expert.json", lambda fh: fh.write(json.dumps(spec, indent=2).encode() + b"\n"))
+
     kind = args.kind or ("scripted" if args.task == "cartpole_swingup" else "state")
     if kind == "scripted":
         if args.task != "cartpole_swingup":
@@ -230,14 +240,17 @@ def cmd_expert(args) -> int:
             overrides["frames"] = args.frames
         overrides.setdefault("stop_return", _default_stop_return(args.task) if args.stop_at is None else args.stop_at)
         cfg = make_config("state-expert", task=args.task, seed=args.seed, **overrides)
+        spec = {"task": args.task, "kind": "state-ddpg", "run": "."}
         trainer = Trainer(cfg, out, progress=not args.no_progress)
+        # Written before training: a state expert is its run's latest checkpoint, so an interrupted
+        # run of hours can be recorded from (`demos record` stores its frames and last eval return).
+        write_spec(out, spec)
         try:
             summary = trainer.run()
         finally:
             trainer.close()
         print(f"state expert trained for {summary['frame']} frames, last eval return {summary['eval_return']:.1f}")
-        spec = {"task": args.task, "kind": "state-ddpg", "run": "."}
-    atomic_write_bytes(out / "expert.json", lambda fh: fh.write(json.dumps(spec, indent=2).encode() + b"\n"))
+    write_spec(out, spec)
     print(f"expert {spec['kind']} for {args.task} written to {out / 'expert.json'}")
     return 0
 
