@@ -190,7 +190,6 @@ def _expert_factory(task: str, expert_dir: Path):
         return lambda physics: CartpoleSwingUpExpert(physics, params)
     if spec.get("kind") == "state-ddpg":
         from patchail.experts.policy import StatePolicyExpert
-
         from patchail.training.checkpoint import CHECKPOINT_NAME
 
         run = (Path(expert_dir) / spec.get("run", ".")).resolve()
@@ -220,12 +219,8 @@ def cmd_expert(args) -> int:
 
     split_task(args.task)
     out = args.out or Path("runs") / "experts" / args.task
-
-    def write_spec(directory: Path, spec: dict) -> None:
-        directory.mkdir(parents=True, exist_ok=True)
-        atomic_write_bytes(directory / "expert.json", lambda fh: fh.write(json.dumps(spec, indent=2).encode() + b"\n"))
-
     kind = args.kind or ("scripted" if args.task == "cartpole_swingup" else "state")
+    trainer = None
     if kind == "scripted":
         if args.task != "cartpole_swingup":
             raise UsageError(f"no scripted expert for {args.task!r} (only cartpole_swingup); use --kind state")
@@ -242,15 +237,16 @@ def cmd_expert(args) -> int:
         cfg = make_config("state-expert", task=args.task, seed=args.seed, **overrides)
         spec = {"task": args.task, "kind": "state-ddpg", "run": "."}
         trainer = Trainer(cfg, out, progress=not args.no_progress)
-        # Written before training: a state expert is its run's latest checkpoint, so an interrupted
-        # run of hours can be recorded from (`demos record` stores its frames and last eval return).
-        write_spec(out, spec)
+    # Written before training: a state expert is its run's latest checkpoint, so an interrupted
+    # run of hours can be recorded from (`demos record` stores its frames and last eval return).
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_bytes(out / "expert.json", lambda fh: fh.write(json.dumps(spec, indent=2).encode() + b"\n"))
+    if trainer is not None:
         try:
             summary = trainer.run()
         finally:
             trainer.close()
         print(f"state expert trained for {summary['frame']} frames, last eval return {summary['eval_return']:.1f}")
-    write_spec(out, spec)
     print(f"expert {spec['kind']} for {args.task} written to {out / 'expert.json'}")
     return 0
 
