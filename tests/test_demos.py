@@ -13,7 +13,7 @@ from patchail.demos import (DemoFormatError, Demos, RendererMismatchWarning, che
                             load_demos, record_demos, save_demos)
 from patchail.demos.bundled import bundled_demos_path
 from patchail.envs import make_env
-from patchail.envs.dmc import DEFAULT_CAMERA, PAPER_TASKS
+from patchail.envs.dmc import DEFAULT_CAMERA, PAPER_TASKS, split_task
 from patchail.experts import CartpoleSwingUpExpert
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -158,7 +158,7 @@ def test_bundled_demos_match_docs():
         assert s["return_mean"] == pytest.approx(mean, abs=0.05), task
         assert s["return_std"] == pytest.approx(std, abs=0.05), task
         assert s["frames_per_episode"] == [1000] * episodes, task
-        assert s["camera"] == DEFAULT_CAMERA.get(task.split("_")[0], 0), task  # the camera the learner renders
+        assert s["camera"] == DEFAULT_CAMERA.get(split_task(task)[0], 0), task  # the camera the learner renders
     shipped = {p.stem for p in (ROOT / "src" / "patchail" / "assets" / "demos").glob("*.npz")}
     assert "cartpole_swingup" in documented
     assert documented == shipped, "every bundled demo file has exactly one row in docs/demos.md"
