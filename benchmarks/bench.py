@@ -21,6 +21,8 @@ import time
 import numpy as np
 import torch
 
+from patchail.data import ImitationBatch, random_replay_batch
+
 
 def timeit(fn, reps: int, warmup: int = 2) -> float:
     """Median seconds per call."""
@@ -52,24 +54,13 @@ def env_fps(task: str, fast: bool, steps: int) -> float:
     return fps
 
 
-def fake_batch(bs: int, size: int, action_dim: int) -> dict[str, torch.Tensor]:
-    g = torch.Generator().manual_seed(0)
-    return {
-        "obs": torch.randint(0, 256, (bs, 9, size, size), generator=g, dtype=torch.uint8),
-        "next_obs": torch.randint(0, 256, (bs, 9, size, size), generator=g, dtype=torch.uint8),
-        "action": torch.rand(bs, action_dim, generator=g) * 2 - 1,
-        "reward": torch.rand(bs, generator=g),
-        "discount": torch.full((bs,), 0.97),
-    }
-
-
 def update_ms(preset: str, bs: int, precision: str, reps: int) -> float:
     from patchail.agents import DrQV2Agent
     from patchail.config import make_config
 
     cfg = make_config(preset, batch_size=bs, precision=precision)
     agent = DrQV2Agent((3 * cfg.frame_stack, cfg.image_size, cfg.image_size), 6, cfg)
-    batch = fake_batch(bs, cfg.image_size, 6)
+    batch = random_replay_batch(bs, (3 * cfg.frame_stack, cfg.image_size, cfg.image_size), 6)
     return 1000 * timeit(lambda: agent.update(batch, 10_000), reps)
 
 
@@ -90,41 +81,32 @@ def state_update_ms(fused: bool, reps: int, task: str = "walker_walk") -> float:
             for name in ("critic_opt", "actor_opt"):
                 params = getattr(agent, name).param_groups[0]["params"]
                 setattr(agent, name, torch.optim.Adam(params, lr=cfg.lr, foreach=False))
-        g = torch.Generator().manual_seed(2)
-        bs = cfg.batch_size
-        batch = {"obs": torch.randn(bs, dim, generator=g), "next_obs": torch.randn(bs, dim, generator=g),
-                 "action": torch.rand(bs, 6, generator=g) * 2 - 1, "reward": torch.rand(bs, generator=g),
-                 "discount": torch.full((bs,), 0.97)}
+        batch = random_replay_batch(cfg.batch_size, (dim,), 6, seed=2)
         return 1000 * timeit(lambda: agent.update(batch, 10_000), reps * 20, warmup=20)
     finally:
         torch.set_num_threads(threads)
 
 
-def imitation_batches(cfg, bs: int, action_dim: int) -> tuple[dict, dict]:
+def imitation_batches(cfg, bs: int, action_dim: int) -> ImitationBatch:
     """An agent batch with n-step pair sequences and an expert batch of ``disc_batch_size``."""
-    g = torch.Generator().manual_seed(1)
-    size, n = cfg.image_size, cfg.nstep
-    seq = torch.randint(0, 256, (bs, n + 1, 9, size, size), generator=g, dtype=torch.uint8)
-    batch = {"obs": seq[:, 0], "next_obs": seq[:, n], "obs_seq": seq,
-             "pair_weight": cfg.gamma ** torch.arange(n, dtype=torch.float32).expand(bs, n).contiguous(),
-             "action": torch.rand(bs, action_dim, generator=g) * 2 - 1, "discount": torch.full((bs,), 0.97),
-             "reward": torch.zeros(bs)}
-    e = cfg.disc_batch_size
-    expert = {"obs": torch.randint(0, 256, (e, 9, size, size), generator=g, dtype=torch.uint8),
-              "next_obs_1": torch.randint(0, 256, (e, 9, size, size), generator=g, dtype=torch.uint8)}
-    return batch, expert
+    shape = (3 * cfg.frame_stack, cfg.image_size, cfg.image_size)
+    agent = random_replay_batch(bs, shape, action_dim, nstep=cfg.nstep, gamma=cfg.gamma, pairs=True, seed=1)
+    expert = random_replay_batch(cfg.disc_batch_size, shape, action_dim, next_obs_1=True, seed=2)
+    return ImitationBatch(agent, expert)
 
 
-def patchail_update_ms(preset: str, bs: int, precision: str, reps: int, method: str = "patchail", **kw) -> float:
+def patchail_update_ms(preset: str, bs: int, precision: str, reps: int, method: str = "patchail",
+                       encoder_layout: torch.memory_format = torch.channels_last, **kw) -> float:
     """One full imitation update: discriminator step with gradient penalty, relabelling of the
     batch's n-step pairs by the updated discriminator, critic and actor steps."""
-    from patchail.agents import ImitationAgent
+    from patchail.agents import make_agent
     from patchail.config import make_config
 
-    cfg = make_config(preset, method=method, batch_size=bs, precision=precision, **kw)
-    agent = ImitationAgent((3 * cfg.frame_stack, cfg.image_size, cfg.image_size), 6, cfg)
-    batch, expert = imitation_batches(cfg, bs, 6)
-    return 1000 * timeit(lambda: agent.update(batch, expert, 10_000), reps, warmup=1)
+    cfg = make_config(preset, method=method, batch_size=bs, precision=precision, device="cpu", **kw)
+    agent = make_agent((3 * cfg.frame_stack, cfg.image_size, cfg.image_size), 6, cfg)
+    agent.learner.encoder.use_memory_format(encoder_layout)
+    batch = imitation_batches(cfg, bs, 6)
+    return 1000 * timeit(lambda: agent.update(batch, 10_000), reps, warmup=1)
 
 
 def disc_forward_ms(fused: bool, reps: int) -> float:
@@ -167,9 +149,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer repetitions and tasks")
     parser.add_argument("--json", help="also write the results to this JSON file")
-    parser.add_argument("--only", choices=["all", "foundation", "patchail", "experts"], default="all",
+    parser.add_argument("--only", choices=["all", "foundation", "patchail", "experts", "layout"], default="all",
                         help="foundation: envs, DrQ-v2, replay; patchail: the imitation update; "
-                             "experts: the state DDPG update")
+                             "experts: the state DDPG update; layout: the encoder's memory layout")
     args = parser.parse_args()
     reps = 3 if args.quick else 10
     env_steps = 100 if args.quick else 500
@@ -183,6 +165,17 @@ def main() -> None:
 
     from patchail.envs import PAPER_TASKS
 
+    if args.only in ("all", "layout"):
+        for precision in ("fp32", "bf16"):
+            times = {}
+            for fmt, name in ((torch.contiguous_format, "NCHW"), (torch.channels_last, "channels-last")):
+                times[name] = patchail_update_ms("cpu", 128, precision, reps, encoder_layout=fmt)
+                put(f"patchail update ms, cpu preset, {precision}, learner encoder {name}", times[name])
+            put(f"channels-last / NCHW encoder, patchail update time, {precision}",
+                times["channels-last"] / times["NCHW"], "{:.2f}x")
+    if args.only == "layout":
+        rows_out(rows, args, results)
+        return
     if args.only in ("all", "experts"):
         loop, fused = state_update_ms(False, reps), state_update_ms(True, reps)
         put("state expert DDPG update ms (walker_walk, batch 256, hidden 256, 1 thread), per-tensor Adam", loop)
@@ -245,8 +238,12 @@ def main() -> None:
 
 
 def rows_out(rows, args, results=None) -> None:
-    print(f"\nMachine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
-          f"torch {torch.__version__}, {torch.get_num_threads()} threads, python {platform.python_version()}\n")
+    from patchail.hardware import cpu_info
+
+    cap = os.environ.get("ONEDNN_MAX_CPU_ISA")
+    print(f"\nMachine: {cpu_info().describe()}, {os.cpu_count()} cores, torch {torch.__version__}, "
+          f"{torch.get_num_threads()} threads, python {platform.python_version()}"
+          + (f"; oneDNN capped at ONEDNN_MAX_CPU_ISA={cap}" if cap else "") + "\n")
     print("| measure | value |\n|---|---|")
     for name, value in rows:
         print(f"| {name} | {value} |")

@@ -17,19 +17,22 @@ python3 -m venv --system-site-packages /tmp/pvenv
 import time, torch
 from patchail.agents import DrQV2Agent
 from patchail.config import make_config
+from patchail.data import random_replay_batch
+print("auto resolves to", make_config("paper").resolved().device, make_config("paper").resolved().precision)
 for bs in (256, 64):
     for prec in ("fp32", "bf16"):
         cfg = make_config("paper", device="cuda", batch_size=bs, precision=prec)
         ag = DrQV2Agent((9, 84, 84), 6, cfg)
-        b = {"obs": torch.randint(0, 256, (bs, 9, 84, 84), dtype=torch.uint8),
-             "next_obs": torch.randint(0, 256, (bs, 9, 84, 84), dtype=torch.uint8),
-             "action": torch.rand(bs, 6) * 2 - 1, "reward": torch.rand(bs), "discount": torch.full((bs,), 0.97)}
+        b = random_replay_batch(bs, (9, 84, 84), 6)
         for _ in range(5): ag.update(b, 10_000)
         torch.cuda.synchronize(); t = time.perf_counter()
         for _ in range(50): ag.update(b, 10_000)
         torch.cuda.synchronize()
         print(f"paper update batch {bs} {prec}: {(time.perf_counter() - t) / 50 * 1000:.2f} ms")
 PY
+# GPU sweeps: the planned resources of packed runs (starts nothing)
+/tmp/pvenv/bin/patchail sweep --tasks cartpole_swingup --methods patchail --seeds 1-4 --device cuda \
+  --runs-per-gpu 4 --out "$OUT/sweep" --dry-run | tee "$OUT/sweep_plan.txt"
 for prec in bf16 fp32; do
   /tmp/pvenv/bin/patchail rl --task cartpole_swingup --preset smoke --device cuda --precision $prec \
     --out "$OUT/rl_$prec" --no-progress 2>&1 | tail -n 1

@@ -7,6 +7,7 @@ import torch.nn.functional as F
 
 from patchail.agents import DrQV2Agent, sample_clipped
 from patchail.config import make_config, parse_schedule
+from patchail.data import random_replay_batch
 from patchail.networks import Encoder, random_shift, scaled_first_conv, to_unit_range
 
 
@@ -15,14 +16,7 @@ def small_cfg(**kw):
 
 
 def fixed_batch(b=32, size=32, a=1, seed=0):
-    g = torch.Generator().manual_seed(seed)
-    return {
-        "obs": torch.randint(0, 256, (b, 9, size, size), generator=g, dtype=torch.uint8),
-        "next_obs": torch.randint(0, 256, (b, 9, size, size), generator=g, dtype=torch.uint8),
-        "action": torch.rand(b, a, generator=g) * 2 - 1,
-        "reward": torch.rand(b, generator=g),
-        "discount": torch.full((b,), 0.99 ** 3),
-    }
+    return random_replay_batch(b, (9, size, size), a, seed=seed)
 
 
 def test_encoder_geometry_matches_paper():
@@ -93,7 +87,7 @@ def test_only_the_critic_trains_the_encoder():
     cfg = small_cfg()
     agent = DrQV2Agent((9, 32, 32), 1, cfg)
     batch = fixed_batch()
-    h = agent.encoder(batch["obs"])
+    h = agent.encoder(batch.obs)
     agent.update_actor(h.detach(), step=0)
     assert all(p.grad is None for p in agent.encoder.parameters())
     before = [p.clone() for p in agent.encoder.parameters()]

@@ -48,10 +48,10 @@ def test_record_load_render_round_trip(recorded, tmp_path):
         seen.append(np.stack(frames))
     seen = np.concatenate(seen)
     assert buf.num_steps == len(seen) == 2 * 501
-    np.testing.assert_array_equal(buf._frames[:buf.num_steps], seen)
+    np.testing.assert_array_equal(buf.frames(np.arange(buf.num_steps)), seen)
     batch = buf.sample(16, next_obs_1=True)
-    assert batch["obs"].shape == batch["next_obs_1"].shape == (16, 9, 32, 32)
-    assert float(batch["reward"].abs().sum()) == 0.0  # the learner never sees expert rewards
+    assert batch.obs.shape == batch.next_obs_1.shape == (16, 9, 32, 32)
+    assert float(batch.reward.abs().sum()) == 0.0  # the learner never sees expert rewards
 
 
 def test_cache_is_used_and_survives_damage(recorded, tmp_path):
@@ -59,10 +59,11 @@ def test_cache_is_used_and_survives_damage(recorded, tmp_path):
     a = demo_replay(demos, image_size=24, action_repeat=4, fast_render=True, cache_dir=tmp_path, check=False)
     (entry,) = (tmp_path / "demo-frames").iterdir()
     b = demo_replay(demos, image_size=24, action_repeat=4, fast_render=True, cache_dir=tmp_path, check=False)
-    np.testing.assert_array_equal(a._frames, b._frames)
+    every = np.arange(a.num_steps)
+    np.testing.assert_array_equal(a.frames(every), b.frames(every))
     entry.write_bytes(b"garbage")
     c = demo_replay(demos, image_size=24, action_repeat=4, fast_render=True, cache_dir=tmp_path, check=False)
-    np.testing.assert_array_equal(a._frames, c._frames)
+    np.testing.assert_array_equal(a.frames(every), c.frames(every))
 
 
 def test_renderer_difference_is_warned_with_numbers(recorded):
@@ -195,6 +196,43 @@ def test_cli_expert_and_record(tmp_path):
     assert demos.episode_returns()[0] > 0.9 * 859  # the paper's expert column for cartpole_swingup
 
 
+def test_a_pixel_drqv2_run_is_an_expert(tmp_path):
+    """`patchail demos record --expert` takes a `patchail rl` run directory: the paper's kind of expert."""
+    import json
+
+    import torch
+
+    from patchail.agents import DrQV2Agent
+    from patchail.config import config_from_dict
+    from patchail.envs import make_env
+
+    cli = [sys.executable, "-m", "patchail.cli"]
+    run = tmp_path / "rl"
+    out = subprocess.run(cli + ["rl", "--task", "cartpole_swingup", "--preset", "smoke", "--frames", "1000",
+                                "--out", str(run), "--no-progress"], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    demo = tmp_path / "d.npz"
+    out = subprocess.run(cli + ["demos", "record", "--task", "cartpole_swingup", "--expert", str(run),
+                                "--episodes", "1", "--out", str(demo)], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    demos = load_demos(demo)
+    assert demos.meta["expert"]["kind"] == "drqv2-pixels" and demos.meta["expert"]["trained_frames"] == 1000
+    cfg = config_from_dict(json.loads((run / "config.json").read_text()))
+    repeat = cfg.action_repeat
+    actions = demos.actions
+    assert np.array_equal(actions[1::repeat], actions[0::repeat][:len(actions[1::repeat])])  # held for a repeat
+    # the first action is the policy's on the first frame, repeated to a full stack (as after reset)
+    agent = DrQV2Agent((3 * cfg.frame_stack, cfg.image_size, cfg.image_size), 1, cfg)
+    agent.load_state_dict(torch.load(run / "checkpoint.pt", weights_only=True)["agent"])
+    view = make_env("cartpole_swingup", action_repeat=1, frame_stack=1, image_size=cfg.image_size,
+                    fast_render=cfg.fast_render)
+    first = view.render_state(demos.states[0])
+    np.testing.assert_allclose(actions[0], agent.act(np.concatenate([first] * 3), 0, eval_mode=True), atol=1e-6)
+    out = subprocess.run(cli + ["demos", "record", "--task", "walker_walk", "--expert", str(run), "--episodes", "1",
+                                "--out", str(tmp_path / "w.npz")], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2 and "is of task 'cartpole_swingup', not 'walker_walk'" in out.stderr
+
+
 def _legacy_pickle(path, episodes=2, length=6, size=16, stack=3, with_trailing_action=True):
     import pickle
 
@@ -225,8 +263,8 @@ def test_legacy_import_round_trip(tmp_path):
     np.testing.assert_array_equal(demos.actions[:6], actions[0][:6])
     buf = demo_replay(demos, image_size=16, action_repeat=2, frame_stack=3)
     batch = buf.gather(np.arange(0, 6), next_obs_1=True)
-    np.testing.assert_array_equal(batch["obs"].numpy(), observations[0][:6])  # stacks rebuilt exactly
-    np.testing.assert_array_equal(batch["next_obs_1"].numpy(), observations[0][1:7])
+    np.testing.assert_array_equal(batch.obs.numpy(), observations[0][:6])  # stacks rebuilt exactly
+    np.testing.assert_array_equal(batch.next_obs_1.numpy(), observations[0][1:7])
     with pytest.raises(DemoFormatError, match="recorded at 16px, action repeat 2; the learner asks for 32px"):
         demo_replay(demos, image_size=32, action_repeat=2)
 

@@ -194,3 +194,38 @@ def test_pair_grid_is_the_papers_ablation_on_the_cpu_preset():
     assert [(c.disc_pair, c.disc_frames) for c in configs] == [(True, 0), (False, 0)]
     names = [r.name for r in plan_sweep(["cartpole_swingup"], ["patchail"], [1], grid="pair")]
     assert names[0] == "cartpole_swingup/patchail+disc_frames=0,disc_pair=true/seed1"
+
+
+def _fake_run(root, method, seed, sims):
+    """A run directory as `patchail train` leaves it, written by hand: config, eval and train CSVs."""
+    from patchail.config import make_config
+    from patchail.io import atomic_write_json, write_csv
+
+    run = root / "cartpole_swingup" / method / f"seed{seed}"
+    cfg = make_config("smoke", method=method, seed=seed, frames=2000)
+    atomic_write_json(run / "config.json", cfg.to_dict())
+    write_csv(run / "eval.csv", ["frame", "return"], [{"frame": f, "return": 10.0 * f / 1000 + seed} for f in (0, 1000, 2000)])
+    write_csv(run / "train.csv", ["frame", "elapsed_s", "similarity"],
+              [{"frame": f, "elapsed_s": f / 100, "similarity": s} for f, s in zip((500, 1000, 1500, 2000), sims)])
+    return run
+
+
+def test_report_draws_similarity_curves_and_the_expert_line(tmp_path):
+    from patchail.experiments.report import collect_runs, group_runs, task_figure
+
+    _fake_run(tmp_path, "patchail-w", 1, [0.2, 0.4, 0.6, 0.8])
+    _fake_run(tmp_path, "patchail-w", 2, [0.4, 0.6, 0.8, 1.0])
+    _fake_run(tmp_path, "patchail", 1, [1.0, 1.0, 1.0, 1.0])  # logs a constant 1: no similarity of its own
+    rep = write_report(tmp_path, out=tmp_path / "rep")
+    assert "similarity_cartpole_swingup.png" in rep["files"] and "curves_cartpole_swingup.png" in rep["files"]
+    groups = list(group_runs(collect_runs(tmp_path)).values())
+    fig = task_figure("cartpole_swingup", [g for g in groups if any(r.similarity for r in g.runs)], "similarity")
+    (line,) = [ln for ln in fig.axes[0].lines if ln.get_label().startswith("patchail-w")]
+    np.testing.assert_allclose(line.get_ydata(), [0.3, 0.5, 0.7, 0.9])  # mean over the two seeds
+    assert [ln.get_label() for ln in fig.axes[0].lines] == ["patchail-w (2 seeds)"]
+    curves = task_figure("cartpole_swingup", groups)
+    dashed = [ln for ln in curves.axes[0].lines if ln.get_linestyle() == "--"]
+    assert len(dashed) == 1 and dashed[0].get_ydata()[0] == 859  # the paper's expert return
+    only_patchail = tmp_path / "p"
+    _fake_run(only_patchail, "patchail", 1, [1.0] * 4)
+    assert not any(f.startswith("similarity") for f in write_report(only_patchail)["files"])

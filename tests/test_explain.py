@@ -84,6 +84,9 @@ def test_grad_cam_follows_the_weights_of_a_linear_head():
     logit = (maps[:, 0].sum((1, 2)) * 2.0 - maps[:, 1].sum((1, 2)))  # channel 1 counts against
     cam = grad_cam(maps, logit, 4)[0]
     assert cam[0, 0].item() == pytest.approx(1.0) and cam[3, 3].item() == 0.0
+    # the non-expert label (-z) lights what counts against the expert class instead
+    cam = grad_cam(maps, logit, 4, label="non-expert")[0]
+    assert cam[3, 3].item() == pytest.approx(1.0) and cam[0, 0].item() == 0.0
 
 
 @pytest.fixture(scope="module")
@@ -105,13 +108,13 @@ def test_explain_writes_pictures_video_and_page(patch_run, tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert set(summary["samples"]) == {"expert", "agent", "random"}
     assert all(s["pairs"] == 20 and np.isfinite(s["mean_reward"]) for s in summary["samples"].values())
-    for name in ("rewards.png", "attention.png", "samples.png"):
+    for name in ("rewards.png", "attention.png", "gradcam.png", "samples.png"):
         with Image.open(out / name) as im:
             assert im.size[0] > 300 and im.size[1] > 200
             assert np.asarray(im.convert("L")).std() > 5  # not a blank canvas
     assert (out / "episode.mp4").stat().st_size > 1000
     page = (out / "index.html").read_text()
-    assert page.count("data:image/png;base64,") == 3 and "data:video/mp4;base64," in page
+    assert page.count("data:image/png;base64,") == 4 and "data:video/mp4;base64," in page
     assert not list(out.glob("*.tmp*"))  # atomic writes leave no temporaries
 
 
@@ -145,3 +148,42 @@ def test_encoder_baseline_gets_attention_and_gradcam(tmp_path):
     assert "no patch rewards" in notes[0]
     assert {"attention.png", "gradcam.png", "episode.gif"} <= set(summary["files"])
     assert "rewards.png" not in summary["files"]
+
+
+def test_patch_gradcam_labels_are_complementary(patch_run):
+    """GradCAM of the expert label and of the non-expert label never light the same cell of the
+    feature map: their channel weights are opposite, and each keeps only its positive part."""
+    from patchail.explain.run import collect, explain_samples, load_run
+
+    cfg, agent, _ = load_run(patch_run)
+    samples = collect(cfg, agent, "random", 6, 0, None)
+    maps = explain_samples(agent, samples, None)
+    assert maps["gradcam_expert"].shape == maps["gradcam_non-expert"].shape == (6, cfg.image_size, cfg.image_size)
+    feats, z = agent.disc.maps_and_logits(agent.pixel_pairs(samples.obs, samples.next_obs))
+    side = feats[-1].shape[-1]
+    expert = grad_cam(feats[-1], z.flatten(1).mean(1), side, "expert")  # at the map's own resolution
+    other = grad_cam(feats[-1], z.flatten(1).mean(1), side, "non-expert")
+    assert not ((expert > 0) & (other > 0)).any()
+    assert ((expert.flatten(1).amax(1) > 0) | (other.flatten(1).amax(1) > 0)).all()
+
+
+def test_comparison_figure_of_several_runs(patch_run, tmp_path):
+    from PIL import Image
+
+    from patchail.config import make_config
+    from patchail.training import ImitationTrainer
+
+    cfg = make_config("smoke", method="indep-enc", frames=400, exploration_steps=100, eval_every_frames=400)
+    trainer = ImitationTrainer(cfg, tmp_path / "indep", progress=False)
+    trainer.run()
+    trainer.close()
+    out = tmp_path / "fig1.png"
+    proc = subprocess.run(PATCHAIL + ["explain", "--runs", str(patch_run), str(tmp_path / "indep"), "--steps", "6",
+                                      "--out", str(out)], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert "2 runs (patchail cartpole_swingup" in proc.stdout and "indep-enc cartpole_swingup" in proc.stdout
+    with Image.open(out) as im:
+        assert im.size[0] > 800 and im.size[1] > 300  # 6 columns, 2 rows
+        assert np.asarray(im.convert("L")).std() > 5
+    proc = subprocess.run(PATCHAIL + ["explain", "--runs", str(patch_run)], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and "--runs needs --out" in proc.stderr

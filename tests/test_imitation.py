@@ -12,8 +12,9 @@ import numpy as np
 import pytest
 import torch
 
-from patchail.agents import BCAgent, ImitationAgent
-from patchail.config import IMITATION_METHODS, ConfigError, make_config
+from patchail.agents import IMITATION_METHODS, make_agent
+from patchail.config import ConfigError, make_config
+from patchail.data import ImitationBatch, ReplayBatch, random_replay_batch
 from patchail.rewards import aggregate_patch_rewards, patch_similarity, patchail_b_reward, patchail_w_reward
 from patchail.training import load_checkpoint
 
@@ -23,7 +24,7 @@ OBS = (9, 32, 32)
 
 def agent_for(method, **overrides):
     cfg = make_config("smoke", method=method, **overrides)
-    return ImitationAgent(OBS, 1, cfg), cfg
+    return make_agent(OBS, 1, cfg), cfg
 
 
 def pixels(n, seed, channels=9, size=32):
@@ -63,28 +64,29 @@ def test_discriminator_loss_falls_on_a_fixed_batch(method, kernel, pair):
 
 def test_shared_encoder_discriminator_does_not_train_the_encoder():
     agent, _ = agent_for("shared-enc", feature_target_every_steps=0, gp_coef=10.0)
-    before = [p.detach().clone() for p in agent.encoder.parameters()]
+    encoder = agent.learner.encoder
+    before = [p.detach().clone() for p in encoder.parameters()]
     agent.update_discriminator(pixels(8, 0, 18), pixels(8, 1, 18))
-    assert all(torch.equal(a, b) for a, b in zip(before, agent.encoder.parameters()))
-    assert all(p.grad is None for p in agent.encoder.parameters())
+    assert all(torch.equal(a, b) for a, b in zip(before, encoder.parameters()))
+    assert all(p.grad is None for p in encoder.parameters())
 
 
 def test_shared_encoder_feature_processor_is_refreshed_on_schedule():
     agent, cfg = agent_for("shared-enc", feature_target_every_steps=100)
+    encoder = agent.learner.encoder
     with torch.no_grad():
-        for p in agent.encoder.parameters():
+        for p in encoder.parameters():
             p.add_(1.0)
-    agent.maybe_refresh_features(99)
-    assert not torch.equal(agent.feature_encoder.convs[0].weight, agent.encoder.convs[0].weight)
-    agent.maybe_refresh_features(100)
-    assert torch.equal(agent.feature_encoder.convs[0].weight, agent.encoder.convs[0].weight)
+    agent.refresh_features(99)
+    assert not torch.equal(agent.feature_encoder.convs[0].weight, encoder.convs[0].weight)
+    agent.refresh_features(100)
+    assert torch.equal(agent.feature_encoder.convs[0].weight, encoder.convs[0].weight)
 
 
 def fake_batch(n, nstep=3, seed=0, weights=None):
-    seq = pixels(n * (nstep + 1), seed).view(n, nstep + 1, *OBS)
-    if weights is None:
-        weights = torch.tensor([[1.0, 0.99, 0.99 ** 2]] * n)
-    return seq, weights
+    """``obs_seq`` ``(n, nstep + 1, *OBS)`` and pair weights (default ``gamma^j``: full returns)."""
+    batch = random_replay_batch(n, OBS, 1, nstep=nstep, gamma=0.99, pairs=True, seed=seed)
+    return batch.obs_seq, batch.pair_weight if weights is None else weights
 
 
 @pytest.mark.parametrize("method", ["patchail", "patchail-w", "patchail-b", "shared-enc", "indep-enc"])
@@ -102,15 +104,15 @@ def test_relabelled_reward_sums_the_current_discriminator_over_one_step_pairs(me
             z = agent.logits(agent.disc_input(pair))
             h = torch.nn.functional.softplus(z)  # gail: -log(1 - D)
             if z.dim() == 1:
-                r = h
+                r = cfg.reward_scale * h
             else:
-                agg = aggregate_patch_rewards(h, "median")
+                agg = cfg.reward_scale * aggregate_patch_rewards(h, "median")
                 if method == "patchail":
                     r = agg
-                else:
+                else:  # PatchAIL-B: the scale (0.5) multiplies the discriminator term, not the bonus
                     sim = patch_similarity(z, expert_logits, "mean")
                     r = patchail_w_reward(sim, agg, 1.3) if method == "patchail-w" else patchail_b_reward(sim, agg, 0.5)
-            by_hand[b] += weights[b, j] * cfg.reward_scale * r[0]
+            by_hand[b] += weights[b, j] * r[0]
     torch.testing.assert_close(reward, by_hand, rtol=1e-4, atol=1e-5)
     # after a discriminator step the same batch gets new rewards: nothing is frozen at collection time
     agent.update_discriminator(expert, pixels(6, 10, 18))
@@ -145,7 +147,7 @@ def test_disc_frames_is_validated():
         make_config("smoke", method="indep-enc", disc_frames=1)
 
 
-def test_patchail_b_scales_the_whole_reward():
+def test_patchail_b_scales_the_discriminator_term_not_the_bonus():
     agent, _ = agent_for("patchail-b")
     seq, w = fake_batch(3)
     expert = pixels(4, 2, 18)
@@ -153,8 +155,8 @@ def test_patchail_b_scales_the_whole_reward():
     assert 0 < sim.item() <= 1
     z = agent.logits(torch.cat([seq[:, 0], seq[:, 1]], 1))
     sim0 = patch_similarity(z, agent.logits(expert), "mean")
-    first = 0.5 * (0.5 * sim0 + z.flatten(1).mean(1))
-    # the first pair's contribution (weight 1) is reproduced by Eq. 10 times the reward scale
+    first = 0.5 * sim0 + 0.5 * z.flatten(1).mean(1)
+    # the first pair's contribution (weight 1): Eq. 10 with the reward scale on Aggr(h(D)) alone
     r1, _ = agent.relabel(seq, torch.tensor([[1.0, 0.0, 0.0]] * 3), expert)
     torch.testing.assert_close(r1, first, rtol=1e-4, atol=1e-5)
 
@@ -164,23 +166,23 @@ def test_bc_weight_anneals_linearly_to_zero_and_bc_agent_learns():
     assert agent.bc_weight(0) == pytest.approx(0.8)
     assert agent.bc_weight(50) == pytest.approx(0.4)
     assert agent.bc_weight(200) == 0.0
-    bc = BCAgent(OBS, 2, make_config("smoke", method="bc", lr=1e-3))
+    bc = make_agent(OBS, 2, make_config("smoke", method="bc", lr=1e-3))
+    assert not hasattr(bc.learner, "critic") and "critic" not in bc.state_dict()  # BC builds no critic
     obs = pixels(32, 0) // 2
     obs[16:] += 128  # two kinds of image, two actions to copy
     action = torch.tensor([[0.5, -0.5]] * 16 + [[-0.5, 0.5]] * 16)
-    expert = {"obs": obs, "action": action}
-    losses = [bc.update(None, expert, s)["train/bc_loss"].item() for s in range(60)]
+    expert = random_replay_batch(32, OBS, 2)._replace(obs=obs, action=action)
+    losses = [bc.update(ImitationBatch(None, expert), s)["train/bc_loss"].item() for s in range(60)]
     assert losses[-1] < 0.3 * losses[0]
 
 
 def test_update_returns_the_diagnostics():
     agent, cfg = agent_for("patchail-w", bc_weight=0.5)
     seq, w = fake_batch(16)
-    batch = {"obs": seq[:, 0], "next_obs": seq[:, 3], "obs_seq": seq, "pair_weight": w,
-             "action": torch.zeros(16, 1), "discount": torch.full((16,), 0.99 ** 3),
-             "reward": torch.full((16,), 1e6)}  # stored rewards must be ignored
-    expert = {"obs": pixels(8, 1), "next_obs_1": pixels(8, 2), "action": torch.zeros(8, 1)}
-    m = agent.update(batch, expert, step=10)
+    batch = ReplayBatch(obs=seq[:, 0], action=torch.zeros(16, 1), reward=torch.full((16,), 1e6),  # ignored
+                        discount=torch.full((16,), 0.99 ** 3), next_obs=seq[:, 3], obs_seq=seq, pair_weight=w)
+    expert = random_replay_batch(8, OBS, 1, next_obs_1=True, seed=1)
+    m = agent.update(ImitationBatch(batch, expert), step=10)
     for key in ("disc/loss", "disc/penalty", "disc/expert_acc", "disc/agent_acc", "disc/expert_logit",
                 "disc/agent_logit", "disc/similarity", "train/critic_loss", "train/bc_loss", "train/bc_weight"):
         assert key in m and torch.isfinite(m[key]), key
@@ -206,9 +208,10 @@ def test_every_method_runs_end_to_end(method, tmp_path):
     assert f"done: {method} 1200 frames" in proc.stdout
     cfg = json.loads((tmp_path / method / "config.json").read_text())
     assert cfg["method"] == method and cfg["episodes"] == 3
-    state = load_checkpoint(tmp_path / method / "checkpoint.pt")
-    # the true reward never reaches the learner: replay holds zeros
-    assert not np.any(np.asarray(state["replay"]["rewards"]))
+    added = load_checkpoint(tmp_path / method / "checkpoint.pt")["replay"]["added"]
+    # the true reward never reaches the learner: the replay's reward files hold zeros
+    rewards = np.concatenate([np.load(f) for f in sorted((tmp_path / method / "replay").glob("rewards_*.npy"))])
+    assert len(rewards) >= added > 0 and not np.any(rewards)
     import csv
 
     evals = list(csv.DictReader(open(tmp_path / method / "eval.csv")))

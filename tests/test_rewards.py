@@ -150,6 +150,37 @@ def test_gradient_penalty_linear_discriminator_by_hand():
     assert gradient_penalty(small, e, a, one_sided=False).item() == pytest.approx(10.0 * 0.25, rel=1e-6)
 
 
+def test_gradient_penalty_forms_and_outputs_by_hand():
+    # every one of the 2 x 2 patch logits is sum(w * x): the gradient of their sum is 4 w, of their mean w
+    w = torch.full((1, 2, 2), 0.25)  # ||w|| = 0.5
+    disc = lambda x: (x * w).flatten(1).sum(1).view(-1, 1, 1).expand(-1, 2, 2)  # noqa: E731
+    e, a = torch.ones(3, 1, 2, 2), torch.zeros(3, 1, 2, 2)
+    g_mean = w.norm().item()
+    g_sum = 4 * g_mean
+    pen, norm = gradient_penalty(disc, e, a, coef=10.0, form="two-sided", output="sum", return_norm=True)
+    assert norm.item() == pytest.approx(g_sum) and pen.item() == pytest.approx(10.0 * (g_sum - 1) ** 2, rel=1e-6)
+    pen, norm = gradient_penalty(disc, e, a, coef=10.0, form="two-sided", output="mean", return_norm=True)
+    assert norm.item() == pytest.approx(g_mean) and pen.item() == pytest.approx(10.0 * (g_mean - 1) ** 2, rel=1e-6)
+    assert gradient_penalty(disc, e, a, form="one-sided", output="mean").item() == 0.0  # ||g|| = 0.5 < 1
+    with pytest.raises(ValueError, match="form must be one of"):
+        gradient_penalty(disc, e, a, form="both")
+
+
+def test_the_paper_penalty_acts_on_a_fresh_patch_discriminator():
+    # the gradient of the sum of P*P patch logits is P*P times that of their mean (linearity), so the
+    # two-sided penalty on the sum is far from 0 at initialisation, where the one-sided one on the mean is 0
+    torch.manual_seed(0)
+    disc = PatchDiscriminator(18, kernel_size=4, channels=(8, 16, 32))
+    e = torch.randint(0, 256, (4, 18, 32, 32), dtype=torch.uint8)
+    a = torch.randint(0, 256, (4, 18, 32, 32), dtype=torch.uint8)
+    alpha = torch.rand(4)
+    p = disc(e).shape[-1]
+    pen_sum, n_sum = gradient_penalty(disc, e, a, alpha=alpha, form="two-sided", output="sum", return_norm=True)
+    pen_mean, n_mean = gradient_penalty(disc, e, a, alpha=alpha, form="one-sided", output="mean", return_norm=True)
+    assert n_sum.item() == pytest.approx(p * p * n_mean.item(), rel=1e-4)
+    assert pen_mean.item() == 0.0 and pen_sum.item() > 1.0
+
+
 def test_gradient_penalty_is_per_sample():
     torch.manual_seed(0)
     disc = PatchDiscriminator(6, kernel_size=4)
@@ -208,7 +239,7 @@ def test_patch_discriminator_tells_expert_from_random_frames(tmp_path):
 
     def expert_pairs(n):
         b = expert.sample(n, next_obs_1=True)
-        return torch.cat([b["obs"], b["next_obs_1"]], dim=1)
+        return torch.cat([b.obs, b.next_obs_1], dim=1)
 
     disc = PatchDiscriminator(18, kernel_size=4)
     opt = torch.optim.Adam(disc.parameters(), lr=3e-4)
@@ -229,7 +260,7 @@ def test_patch_discriminator_tells_expert_from_random_frames(tmp_path):
     late = np.concatenate([np.arange(250, 500) + ep * 501 for ep in range(10)])
     b = expert.gather(np.random.default_rng(1).choice(late, 200, replace=False), next_obs_1=True)
     with torch.no_grad():
-        r_expert = aggregate_patch_rewards(disc(torch.cat([b["obs"], b["next_obs_1"]], 1)))
+        r_expert = aggregate_patch_rewards(disc(torch.cat([b.obs, b.next_obs_1], 1)))
         r_random = aggregate_patch_rewards(disc(test_r))  # held-out random-policy pairs
     # ranking: the probability that an expert pair is rewarded above a random one (AUC)
     auc = (r_expert[:, None] > r_random[None, :]).float().mean().item()

@@ -49,7 +49,7 @@ def finished_run(tmp_path_factory):
 def test_run_directory_contract(finished_run):
     out = finished_run
     cfg = json.loads((out / "config.json").read_text())
-    assert cfg == make_config("smoke", frames=3000, task="cartpole_swingup").to_dict()
+    assert cfg == make_config("smoke", frames=3000, task="cartpole_swingup").resolved().to_dict()
     train = read_csv(out / "train.csv")
     assert {"frame", "fps", "critic_loss", "actor_loss"} <= set(train[0])
     assert all(float(r["fps"]) > 0 for r in train)

@@ -1,19 +1,22 @@
 """patchail: visual imitation learning with patch rewards (PatchAIL, ICLR 2023).
 
 Subpackages: :mod:`patchail.envs` (pixel environments), :mod:`patchail.data` (replay),
-:mod:`patchail.demos` (demonstrations), :mod:`patchail.agents` (DrQ-v2),
+:mod:`patchail.demos` (demonstrations), :mod:`patchail.agents` (DrQ-v2 and the imitation methods),
 :mod:`patchail.rewards` (discriminators and the paper's reward equations),
-:mod:`patchail.training` (trainer, checkpoints).
+:mod:`patchail.training` (trainer, checkpoints); docs/architecture.md shows the layers.
 
 The reward API is importable from the top level; it needs only torch (no simulator).
+:class:`PatchailError` is the base of every error a user can fix.
 """
+
+from patchail.errors import PatchailError
 
 __version__ = "0.1.0"
 
 _REWARD_API = ("PatchDiscriminator", "patch_grid", "reward_from_logits", "aggregate_patch_rewards",
                "patch_similarity", "gradient_penalty")
 
-__all__ = list(_REWARD_API)
+__all__ = ["PatchailError", *_REWARD_API]
 
 
 def __getattr__(name: str):

@@ -13,7 +13,9 @@ import math
 import torch
 import torch.nn.functional as F
 
-DISC_AUGMENTATIONS = ("shift", "cutout", "crop_resize", "randaugment", "none")
+from patchail.options import DiscAugmentation, choices
+
+DISC_AUGMENTATIONS = choices(DiscAugmentation)
 
 
 def random_shift(x: torch.Tensor, pad: int, generator: torch.Generator | None = None) -> torch.Tensor:

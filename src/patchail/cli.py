@@ -1,7 +1,9 @@
 """The ``patchail`` command line.
 
-Errors a user can fix (unknown task, bad config value, incompatible run directory) print one
-line to stderr and exit with status 2, never a traceback.
+Errors a user can fix (unknown task, bad config value, incompatible run directory, a diverged
+run) are :class:`~patchail.errors.PatchailError`: they print one line to stderr and exit with
+status 2, never a traceback. The flags of ``train`` and their choices come from the fields of
+:class:`~patchail.config.Config` (their types, docs and ``flag`` metadata) and the method registry.
 """
 
 from __future__ import annotations
@@ -10,10 +12,11 @@ import argparse
 import sys
 from pathlib import Path
 
-from patchail.config import PRESETS, ConfigError, coerce, make_config
+from patchail.config import PRESETS, ConfigError, coerce, field_docs, field_types, literal_choices, make_config, train_flags
+from patchail.errors import PatchailError
 
 
-class UsageError(Exception):
+class UsageError(PatchailError):
     """Raised for problems the user can fix; printed as one line."""
 
 
@@ -27,9 +30,17 @@ def _parse_sets(items: list[str]) -> dict:
     return out
 
 
+def default_preset() -> str:
+    """``paper`` where torch sees a CUDA GPU, else ``cpu`` (the reduction that fits 2 CPU cores)."""
+    from patchail.hardware import cuda_available
+
+    return "paper" if cuda_available() else "cpu"
+
+
 def _add_run_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--task", required=True, help="dm_control task, e.g. cartpole_swingup")
-    p.add_argument("--preset", default="cpu", choices=sorted(PRESETS), help="hyperparameter preset (default: cpu)")
+    p.add_argument("--preset", choices=sorted(PRESETS),
+                   help="hyperparameter preset (default: paper with a CUDA GPU, else cpu)")
     p.add_argument("--frames", type=int, help="total environment frames (physics control steps)")
     p.add_argument("--minutes", type=float, metavar="M",
                    help="wall-time budget: stop after M minutes of training (over all sessions of the run), "
@@ -37,7 +48,7 @@ def _add_run_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of every random source (default 0)")
     p.add_argument("--out", type=Path, help="run directory (default runs/<command>/<task>/seed<S>)")
     p.add_argument("--device", help="cpu or cuda")
-    p.add_argument("--precision", choices=["fp32", "bf16"], help="network precision (bf16 autocast)")
+    p.add_argument("--precision", choices=literal_choices()["precision"], help="network precision (bf16 autocast)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override any config key (repeatable); see `patchail config --preset P`")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -53,16 +64,35 @@ def _config_from_args(args, **flag_overrides) -> "Config":  # noqa: F821
         overrides["max_minutes"] = args.minutes
     overrides["task"] = args.task
     overrides["seed"] = args.seed
+    if args.preset is None:
+        args.preset = default_preset()
     return make_config(args.preset, **overrides)
 
 
-def _run(trainer_cls, cfg, out: Path | None, kind: str, progress: bool) -> tuple[Path, dict]:
+#: What the first output line of a ``cpu``-preset run says about the method it changes.
+CPU_PRESET_NOTE = ("the cpu preset changes the method to fit 2 CPU cores (the pose discriminator, smaller networks, "
+                   "64 px images, action repeat 8); see docs/presets.md")
+
+
+def run_header(preset: str, cfg) -> list[str]:
+    """The first output lines of a run: its preset and the resolved ``auto`` values."""
+    from patchail.hardware import cpu_info
+
+    lines = [f"patchail: preset {preset}, device {cfg.device}, precision {cfg.precision}, {cfg.num_threads} threads "
+             f"on {cpu_info().describe()}"]
+    if preset == "cpu":
+        lines.append(f"patchail: {CPU_PRESET_NOTE}")
+    return lines
+
+
+def _run(trainer_cls, cfg, out: Path | None, kind: str, progress: bool, preset: str) -> tuple[Path, dict]:
     """Train ``cfg`` with ``trainer_cls`` into ``out`` (default ``runs/<kind>/<task>/seed<S>``)."""
     from patchail.envs import split_task
 
     split_task(cfg.task)  # unknown task: one line listing the known ones
     out = out or Path("runs") / kind / cfg.task / f"seed{cfg.seed}"
     trainer = trainer_cls(cfg, out, progress=progress)
+    print("\n".join(run_header(preset, trainer.cfg)), flush=True)
     try:
         return out, trainer.run()
     finally:
@@ -74,28 +104,39 @@ def _budget_note(summary: dict) -> str:
 
 
 def cmd_rl(args) -> int:
-    from patchail.training.trainer import Trainer
+    from patchail.training import Trainer
 
     cfg = _config_from_args(args)
-    out, summary = _run(Trainer, cfg, args.out, "rl", progress=not args.no_progress)
+    out, summary = _run(Trainer, cfg, args.out, "rl", progress=not args.no_progress, preset=args.preset)
     print(f"done: {summary['frame']} frames{_budget_note(summary)}, last eval return {summary['eval_return']:.1f}, "
           f"{summary['elapsed_s'] / 60:.1f} min; run directory {out}")
     return 0
 
 
-#: ``patchail train`` flags -> config keys.
-TRAIN_FLAGS = {"method": "method", "demos": "demos", "episodes": "episodes", "aggregation": "aggregation",
-               "reward": "reward_kind", "kernel_size": "disc_kernel_size", "similarity": "similarity",
-               "disc_aug": "disc_aug", "bc_weight": "bc_weight", "disc_frames": "disc_frames"}
+def _add_train_flags(p: argparse.ArgumentParser) -> None:
+    """One flag per config field that declares one (``--kernel-size`` sets ``disc_kernel_size``),
+    typed by the field, with the field's choices and doc."""
+    from patchail.agents.registry import IMITATION_METHODS, METHODS
+
+    docs, types, choices = field_docs(), field_types(), literal_choices()
+    for flag, key in train_flags().items():
+        kind = types[key]
+        kwargs: dict = {"help": docs[key], "dest": key}
+        if key == "method":
+            kwargs.update(required=True, choices=IMITATION_METHODS,
+                          help="; ".join(f"{n}: {cls.summary}" for n, cls in METHODS.items()))
+        elif key in choices:
+            kwargs["choices"] = choices[key]
+        elif kind in (int, float):
+            kwargs.update(type=kind, metavar=flag.upper().replace("-", "_"))
+        else:
+            kwargs["metavar"] = flag.upper()
+        p.add_argument(f"--{flag}", **kwargs)
 
 
 def train_overrides(args) -> dict:
     """The config keys that `patchail train`'s own flags set (``--set`` and the run flags aside)."""
-    overrides = {}
-    for flag, key in TRAIN_FLAGS.items():
-        value = getattr(args, flag)
-        if value is not None:
-            overrides[key] = str(value) if flag == "demos" else value
+    overrides = {key: getattr(args, key) for key in train_flags().values() if getattr(args, key) is not None}
     if args.no_pair or args.pair:
         # the paper's discriminators (its pair ablation): every frame of the stack, whatever the preset's default
         overrides["disc_pair"] = bool(args.pair)
@@ -104,13 +145,14 @@ def train_overrides(args) -> dict:
 
 
 def cmd_train(args) -> int:
-    from patchail.training.imitation import ImitationTrainer
+    from patchail.training import ImitationTrainer
 
     overrides = train_overrides(args)
     if args.demos is not None and not Path(args.demos).is_file():
         raise UsageError(f"--demos {args.demos}: no such file")
     cfg = _config_from_args(args, **overrides)
-    out, summary = _run(ImitationTrainer, cfg, args.out, cfg.method, progress=not args.no_progress)
+    out, summary = _run(ImitationTrainer, cfg, args.out, cfg.method, progress=not args.no_progress,
+                        preset=args.preset)
     print(f"done: {cfg.method} {summary['frame']} frames{_budget_note(summary)}, last eval return (true reward, "
           f"never used for learning) {summary['eval_return']:.1f}, {summary['elapsed_s'] / 60:.1f} min; "
           f"run directory {out}")
@@ -118,6 +160,14 @@ def cmd_train(args) -> int:
 
 
 def cmd_explain(args) -> int:
+    if args.runs:
+        from patchail.explain.compare import explain_compare
+
+        if args.out is None:
+            raise UsageError("--runs needs --out (a .png file, or a directory for compare.png)")
+        result = explain_compare(args.runs, args.out, steps=min(args.steps, 20), seed=args.seed, demos=args.demos)
+        print(f"wrote {result['file']}: {len(result['rows'])} runs ({'; '.join(result['rows'])})")
+        return 0
     from patchail.explain.run import explain_run
 
     kinds = tuple(k.strip() for k in args.samples.split(",") if k.strip())
@@ -136,11 +186,17 @@ def _split(items: list[str]) -> list[str]:
 
 
 def cmd_sweep(args) -> int:
-    from patchail.experiments.sweep import parse_seeds, plan_sweep, run_sweep
+    from patchail.experiments.sweep import check_runs_per_gpu, parse_seeds, plan_lines, plan_sweep, run_sweep
 
-    runs = plan_sweep(_split(args.tasks), _split(args.methods), parse_seeds(args.seeds), preset=args.preset,
-                      frames=args.frames, sets=_parse_sets(args.set), grid=args.grid, demos_dir=args.demos_dir)
-    result = run_sweep(runs, args.out, backend=args.backend, workers=args.workers, address=args.address)
+    check_runs_per_gpu(args.runs_per_gpu)
+    runs = plan_sweep(_split(args.tasks), _split(args.methods), parse_seeds(args.seeds),
+                      preset=args.preset or default_preset(), frames=args.frames, sets=_parse_sets(args.set),
+                      grid=args.grid, demos_dir=args.demos_dir, device=args.device)
+    if args.dry_run:
+        print("\n".join(plan_lines(runs, args.out, args.runs_per_gpu)))
+        return 0
+    result = run_sweep(runs, args.out, backend=args.backend, workers=args.workers, address=args.address,
+                       runs_per_gpu=args.runs_per_gpu)
     failed = result.failed
     print(f"sweep done: {len(result.done) - len(failed)} ran, {len(result.skipped)} skipped, {len(failed)} failed; "
           f"report with `patchail report {args.out}`")
@@ -160,44 +216,11 @@ def cmd_report(args) -> int:
 
 
 def cmd_config(args) -> int:
-    from patchail.config import field_docs
-
     cfg = make_config(args.preset, method=args.method)
     docs = field_docs()
     for key, value in cfg.to_dict().items():
         print(f"{key:24s} {value!r:28s} {docs[key]}")
     return 0
-
-
-def _expert_factory(task: str, expert_dir: Path):
-    """The expert saved by ``patchail expert`` in ``expert_dir``, as a ``factory(physics)``."""
-    import json
-
-    path = Path(expert_dir) / "expert.json"
-    if not path.is_file():
-        raise UsageError(f"{expert_dir}: no expert here (expected {path.name}); make one with `patchail expert`")
-    try:
-        spec = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise UsageError(f"{path}: not a valid expert description ({exc})") from None
-    if not isinstance(spec, dict) or spec.get("task") != task:
-        raise UsageError(f"{path}: expert is for task {spec.get('task') if isinstance(spec, dict) else None!r}, "
-                         f"not {task!r}")
-    if spec.get("kind") == "scripted-cartpole":
-        from patchail.experts import CartpoleSwingUpExpert, SwingUpParams
-
-        params = SwingUpParams(**{k: tuple(v) if isinstance(v, list) else v for k, v in spec["params"].items()})
-        return lambda physics: CartpoleSwingUpExpert(physics, params)
-    if spec.get("kind") == "state-ddpg":
-        from patchail.experts.policy import StatePolicyExpert
-        from patchail.training.checkpoint import CHECKPOINT_NAME
-
-        run = (Path(expert_dir) / spec.get("run", ".")).resolve()
-        if not (run / CHECKPOINT_NAME).is_file():
-            raise UsageError(f"{run}: the state expert has no {CHECKPOINT_NAME} yet (its training saves one every "
-                             "checkpoint_every_frames); train it longer with `patchail expert`")
-        return lambda physics: StatePolicyExpert(physics, run)
-    raise UsageError(f"{path}: unknown expert kind {spec.get('kind')!r}")
 
 
 #: A state expert stops at this fraction of the paper's expert return: demos must reach 90 % of it
@@ -212,10 +235,8 @@ def _default_stop_return(task: str) -> float:
 
 
 def cmd_expert(args) -> int:
-    import json
-
     from patchail.envs import split_task
-    from patchail.training.checkpoint import atomic_write_bytes
+    from patchail.experts import write_expert_spec
 
     split_task(args.task)
     out = args.out or Path("runs") / "experts" / args.task
@@ -228,7 +249,7 @@ def cmd_expert(args) -> int:
 
         spec = {"task": args.task, **CartpoleSwingUpExpert.describe_default()}
     else:
-        from patchail.training.trainer import Trainer
+        from patchail.training import Trainer
 
         overrides = _parse_sets(args.set)
         if args.frames is not None:
@@ -240,7 +261,7 @@ def cmd_expert(args) -> int:
     # Written before training: a state expert is its run's latest checkpoint, so an interrupted
     # run of hours can be recorded from (`demos record` stores its frames and last eval return).
     out.mkdir(parents=True, exist_ok=True)
-    atomic_write_bytes(out / "expert.json", lambda fh: fh.write(json.dumps(spec, indent=2).encode() + b"\n"))
+    write_expert_spec(out, spec)
     if trainer is not None:
         try:
             summary = trainer.run()
@@ -254,9 +275,10 @@ def cmd_expert(args) -> int:
 def cmd_demos_record(args) -> int:
     from patchail.demos import record_demos, save_demos
     from patchail.envs import split_task
+    from patchail.experts import expert_factory
 
     split_task(args.task)
-    factory = _expert_factory(args.task, args.expert)
+    factory = expert_factory(args.expert, args.task)
 
     def progress(ep: int, ret: float, seconds: float) -> None:
         print(f"episode {ep + 1}/{args.episodes}: return {ret:.1f} ({seconds:.1f} s)", file=sys.stderr)
@@ -325,31 +347,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_rl)
     p = sub.add_parser("train", help="imitation learning from demonstrations (no reward, no actions)")
     _add_run_args(p)
-    from patchail.config import IMITATION_METHODS
-
-    p.add_argument("--method", required=True, choices=IMITATION_METHODS,
-                   help="patchail (no regulariser), patchail-w, patchail-b, shared-enc, indep-enc, bc")
-    p.add_argument("--demos", help="demo file (default: the bundled demos of --task)")
-    p.add_argument("--episodes", type=int, metavar="K", help="use only the first K demo trajectories")
-    p.add_argument("--aggregation", choices=["mean", "max", "min", "median"], help="patch reward aggregation")
-    p.add_argument("--reward", choices=["airl", "gail", "logd"], help="reward transform h (default airl)")
-    p.add_argument("--kernel-size", type=int, help="patch discriminator kernel size (default 4; 1: pixel-level)")
+    _add_train_flags(p)
     pair = p.add_mutually_exclusive_group()
     pair.add_argument("--pair", action="store_true",
                       help="the paper's discriminator: (s, s') pairs of whole frame stacks (the cpu preset's patch "
                            "methods default to the pose discriminator)")
     pair.add_argument("--no-pair", action="store_true",
                       help="the paper's ablation: the discriminator judges the observation reached, s', alone")
-    p.add_argument("--disc-frames", type=int, metavar="F",
-                   help="patch discriminator sees only the newest F frames of each observation (0: all; default "
-                        "all, and 1 with the cpu preset, whose patch methods judge the newest frame alone)")
-    p.add_argument("--similarity", choices=["mean", "nearest"], help="PatchAIL-W/B similarity (default mean)")
-    p.add_argument("--disc-aug", choices=["shift", "cutout", "crop_resize", "randaugment", "none"],
-                   help="discriminator augmentation (default shift)")
-    p.add_argument("--bc-weight", type=float, help="initial weight of an annealed BC loss (demos with actions)")
     p.set_defaults(func=cmd_train)
     p = sub.add_parser("explain", help="patch-reward heatmaps, attention/GradCAM maps and a video of a run")
-    p.add_argument("--run", required=True, help="run directory of `patchail train`")
+    which = p.add_mutually_exclusive_group(required=True)
+    which.add_argument("--run", help="run directory of `patchail train`")
+    which.add_argument("--runs", nargs="+", metavar="DIR",
+                       help="several run directories: one comparison figure (the paper's Fig. 1 and 5 layout), "
+                            "written to --out")
     p.add_argument("--demos", help="expert demo file (default: the run's demos)")
     p.add_argument("--samples", default="expert,agent,random", help="comma-separated: expert, agent, random")
     p.add_argument("--steps", type=int, default=60, help="agent steps (pairs) per sample kind (default 60)")
@@ -361,18 +372,28 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--gif", action="store_true", help="write episode.gif instead of episode.mp4")
     p.add_argument("--seed", type=int, default=0, help="seed of the agent and random rollouts")
     p.set_defaults(func=cmd_explain)
+    from patchail.agents.registry import IMITATION_METHODS
+    from patchail.config import RL
+    from patchail.experiments.sweep import BACKENDS, GRIDS
+
     p = sub.add_parser("sweep", help="run tasks x methods x seeds (resumable), locally or on Ray")
     p.add_argument("--tasks", nargs="+", required=True, help="tasks (space or comma separated)")
-    p.add_argument("--methods", nargs="+", required=True, help="methods: rl or imitation methods")
+    p.add_argument("--methods", nargs="+", required=True,
+                   help=f"methods: {', '.join((RL, *IMITATION_METHODS))} (space or comma separated)")
     p.add_argument("--seeds", default="1-5", help="seeds: 1-5, or 1,3,7 (default 1-5)")
-    p.add_argument("--preset", default="cpu", choices=sorted(PRESETS))
+    p.add_argument("--preset", choices=sorted(PRESETS), help="preset of every run (default: paper with a CUDA GPU, "
+                                                              "else cpu)")
+    p.add_argument("--device", help="device of every run: cpu, cuda or auto (same as --set device=...)")
+    p.add_argument("--runs-per-gpu", type=int, default=1, metavar="K",
+                   help="runs sharing each GPU (Ray: num_gpus=1/K; local: K workers per GPU; default 1)")
+    p.add_argument("--dry-run", action="store_true",
+                   help="start nothing: print one JSON line per planned run with its resources")
     p.add_argument("--frames", type=int, help="frames per run (default: the preset's)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="config override for every run")
-    p.add_argument("--grid", help="an ablation grid: aggregation, kernel-size, pair, demos, disc-aug, similarity, "
-                                  "reward")
+    p.add_argument("--grid", choices=sorted(GRIDS), help="an ablation grid of the paper")
     p.add_argument("--demos-dir", help="directory of <task>.npz demo files (default: the bundled demos)")
     p.add_argument("--out", type=Path, required=True, help="results directory (one run directory per run)")
-    p.add_argument("--backend", choices=["local", "ray"], default="local")
+    p.add_argument("--backend", choices=BACKENDS, default="local")
     p.add_argument("--workers", type=int, help="parallel runs (default: one per 2 cores, or per GPU)")
     p.add_argument("--address", help="Ray cluster address (default: start a local Ray instance)")
     p.set_defaults(func=cmd_sweep)
@@ -400,7 +421,7 @@ def build_parser() -> argparse.ArgumentParser:
     dsub = demos.add_subparsers(dest="demos_command", required=True)
     p = dsub.add_parser("record", help="record expert trajectories to a demo file")
     p.add_argument("--task", required=True)
-    p.add_argument("--expert", type=Path, required=True, help="directory written by `patchail expert`")
+    p.add_argument("--expert", type=Path, required=True, help="directory written by `patchail expert`, or the run directory of `patchail rl` (a pixel DrQ-v2 expert)")
     p.add_argument("--episodes", type=int, default=10)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, required=True, help="demo file to write (.npz)")
@@ -434,27 +455,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    # Error classes come from modules that import no simulator, so even a machine without
-    # OpenGL gets the one-line error rather than a traceback from importing patchail.envs.
-    from patchail.demos.format import DemoFormatError
-    from patchail.envs.rendering import RenderingUnavailableError
-    from patchail.training.checkpoint import CheckpointError
-
-    try:
-        from patchail.envs.dmc import UnknownTaskError
-        from patchail.training.imitation import ImitationError
-        from patchail.training.trainer import RunDirError
-
-        from patchail.experiments import ReportError, SweepError
-        from patchail.explain.run import ExplainError
-
-        known: tuple = (UnknownTaskError, RunDirError, ImitationError, ExplainError, SweepError, ReportError)
-    except RenderingUnavailableError as exc:
-        print(f"patchail {args.command}: error: {exc}", file=sys.stderr)
-        return 2
     try:
         return args.func(args)
-    except (ConfigError, CheckpointError, RenderingUnavailableError, DemoFormatError, UsageError, *known) as exc:
+    except PatchailError as exc:
         print(f"patchail {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

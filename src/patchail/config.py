@@ -7,37 +7,33 @@ Units: ``frames`` count physics control steps (as DrQ-v2 does); one agent step i
 from __future__ import annotations
 
 import dataclasses
+import functools
 import re
+import typing
 from dataclasses import dataclass, field, fields
 from typing import Any
 
+from patchail.errors import PatchailError
+from patchail.options import (Aggregation, DiscAugmentation, GPForm, GPOutput, ObsType, Precision, RewardKind,
+                              SimilarityMode, choices)
 
-class ConfigError(ValueError):
+
+class ConfigError(PatchailError, ValueError):
     """A configuration value is invalid; the message names the key."""
 
 
-#: ``patchail train --method`` values.
-IMITATION_METHODS = ("patchail", "patchail-w", "patchail-b", "shared-enc", "indep-enc", "bc")
-AIL_METHODS = IMITATION_METHODS[:5]
-#: The methods with a patch discriminator (Eq. 4-10).
-PATCH_METHODS = IMITATION_METHODS[:3]
-#: Defaults that depend on the method (the paper's table), applied by :func:`make_config`.
-METHOD_DEFAULTS = {"patchail-w": {"sim_lambda": 1.3}, "patchail-b": {"sim_lambda": 0.5, "reward_scale": 0.5}}
-#: Per-preset changes for every imitation method (docs/presets.md): on 2 CPU cores one
-#: discriminator step with its gradient penalty plus the relabelling of 3 pairs per sample
-#: cost about 3x a DrQ-v2 update, so the cpu preset updates every 2 agent steps, as the paper does.
-IMITATION_PRESET_DEFAULTS = {"cpu": {"update_every_steps": 2}}
-#: Per-preset changes for the discriminator-based methods (docs/presets.md): in the cpu budget the
-#: imitation reward pays little before the pole is up, so they get twice the frames and their
-#: exploration noise decays over the whole run (25 000 agent steps = 200 000 frames at repeat 8).
-AIL_PRESET_DEFAULTS = {"cpu": {"frames": 200_000, "std_schedule": "linear(1.0,0.1,25000)"}}
-#: Per-preset changes for the patch methods: on cpu the patch discriminator judges the pose in the
-#: newest frame only (docs/imitation.md, "the pose discriminator"; docs/results.md says why).
-PATCH_PRESET_DEFAULTS = {"cpu": {"disc_pair": False, "disc_frames": 1}}
+#: The ``method`` of a run on the true reward (``patchail rl``); every other method is an
+#: imitation method of :mod:`patchail.agents.registry`.
+RL = "rl"
 
 
-def _f(default: Any, doc: str):
-    return field(default=default, metadata={"doc": doc})
+def _f(default: Any, doc: str, flag: str | None = None, grid: str | None = None, grid_values: tuple = (),
+       grid_with: dict[str, Any] | None = None):
+    """A config field: its default and one-line doc; ``flag``: the ``patchail train --FLAG`` that
+    sets it; ``grid``: the name of the sweep grid over its values (``grid_values``, or every
+    choice of its ``Literal`` type), each point also setting ``grid_with``."""
+    meta = {"doc": doc, "flag": flag, "grid": grid, "grid_values": tuple(grid_values), "grid_with": grid_with or {}}
+    return field(default=default, metadata=meta)
 
 
 @dataclass(frozen=True)
@@ -50,13 +46,14 @@ class Config:
     frame_stack: int = _f(3, "frames stacked into one observation")
     image_size: int = _f(84, "rendered image height = width, pixels")
     fast_render: bool = _f(False, "no shadows/reflections/multisampling (changes the images)")
-    obs_type: str = _f("pixels", "pixels, or states (low-dimensional observations; for experts)")
+    obs_type: ObsType = _f("pixels", "pixels, or states (low-dimensional observations; for experts)")
     # --- run
     seed: int = _f(0, "seed of every random source of the run")
     frames: int = _f(1_000_000, "total environment frames (physics control steps) to train for")
-    device: str = _f("cpu", "torch device: cpu or cuda")
-    precision: str = _f("fp32", "fp32, or bf16 autocast for network forwards (losses stay fp32)")
-    num_threads: int = _f(0, "torch intra-op threads (0: torch's default)")
+    device: str = _f("cpu", "torch device: cpu, cuda[:N], or auto (cuda when torch sees a GPU)")
+    precision: Precision = _f("fp32", "fp32, bf16 autocast for network forwards (losses stay fp32), or auto "
+                                      "(bf16 only on hardware with native bf16: CUDA, AMX-BF16, AVX512-BF16)")
+    num_threads: int = _f(0, "torch intra-op threads (0: every core this process may use)")
     # --- replay
     replay_capacity: int = _f(150_000, "steps kept in replay (one frame each)")
     nstep: int = _f(3, "n of the n-step returns")
@@ -75,27 +72,36 @@ class Config:
     actor_preact_penalty: float = _f(0.0, "coefficient of mean(pre-tanh mean^2) in the actor loss (0: off, as the paper)")
     aug_pad: int = _f(4, "random-shift padding, pixels (0 disables)")
     # --- imitation (patchail train; ignored by patchail rl)
-    method: str = _f("rl", "rl (true reward), or an imitation method: " + ", ".join(IMITATION_METHODS))
-    demos: str = _f("", "demonstration file (empty: the bundled demos of the task)")
-    episodes: int = _f(0, "use only the first K demo trajectories (0: all)")
-    disc_kernel_size: int = _f(4, "patch discriminator kernel size (1: pixel-level patches)")
+    method: str = _f(RL, "rl (true reward), or an imitation method (`patchail train --method`)", flag="method")
+    demos: str = _f("", "demonstration file (empty: the bundled demos of the task)", flag="demos")
+    episodes: int = _f(0, "use only the first K demo trajectories (0: all)", flag="episodes", grid="demos",
+                       grid_values=(10, 5, 1))
+    disc_kernel_size: int = _f(4, "patch discriminator kernel size (1: pixel-level patches)", flag="kernel-size",
+                               grid="kernel-size", grid_values=(1, 2, 3, 4, 5, 8))
     disc_width: int = _f(32, "patch discriminator channels (w, 2w, 4w, 1); the paper's is 32")
-    disc_pair: bool = _f(True, "discriminator judges (s, s') pairs; false: the observation reached, s'")
+    # the pair grid: whole frame stacks (disc_frames=0), the paper's ablation on every preset
+    disc_pair: bool = _f(True, "discriminator judges (s, s') pairs; false: the observation reached, s'",
+                         grid="pair", grid_values=(True, False), grid_with={"disc_frames": 0})
     disc_frames: int = _f(0, "newest frames of each observation the patch discriminator sees (0: all "
-                             "frame_stack; 1 with disc_pair=false: the pose alone, no motion)")
-    disc_aug: str = _f("shift", "discriminator augmentation: shift, cutout, crop_resize, randaugment, none")
+                             "frame_stack; 1 with disc_pair=false: the pose alone, no motion)", flag="disc-frames")
+    disc_aug: DiscAugmentation = _f("shift", "discriminator augmentation", flag="disc-aug", grid="disc-aug")
     disc_lr: float = _f(1e-4, "Adam learning rate of the discriminator")
     disc_batch_size: int = _f(256, "expert and agent samples per discriminator step (each)")
     disc_hidden_dim: int = _f(1024, "MLP width of the encoder-based baselines' discriminators")
     gp_coef: float = _f(10.0, "gradient penalty coefficient (0 disables)")
-    reward_kind: str = _f("airl", "reward transform h: airl (log D - log(1-D)), gail (-log(1-D)), logd (log D)")
-    aggregation: str = _f("mean", "patch reward aggregation: mean, max, min, median")
-    similarity: str = _f("mean", "PatchAIL-W/B similarity: mean (Eq. 7) or nearest (Eq. 6)")
+    gp_form: GPForm = _f("two-sided", "gradient penalty (||g|| - 1)^2, or one-sided max(0, ||g|| - 1)^2")
+    gp_output: GPOutput = _f("sum", "the penalty's gradient is of the sum, or of the mean, of a sample's patch logits")
+    reward_kind: RewardKind = _f("airl", "reward transform h: airl (log D - log(1-D)), gail (-log(1-D)), logd (log D)",
+                                 flag="reward", grid="reward")
+    aggregation: Aggregation = _f("mean", "patch reward aggregation", flag="aggregation", grid="aggregation")
+    similarity: SimilarityMode = _f("mean", "PatchAIL-W/B similarity: mean (Eq. 7) or nearest (Eq. 6)", flag="similarity",
+                                    grid="similarity")
     sim_lambda: float = _f(1.3, "lambda of PatchAIL-W (Eq. 9) / PatchAIL-B (Eq. 10); method default if unset")
     reward_scale: float = _f(1.0, "multiplies the imitation reward (0.5 for patchail-b by default)")
     feature_target_every_steps: int = _f(20_000, "shared-enc: agent steps between copies of the critic encoder "
                                                  "into the discriminator's feature processor (0: live encoder)")
-    bc_weight: float = _f(0.0, "initial weight of the BC loss added to the actor loss (needs demo actions)")
+    bc_weight: float = _f(0.0, "initial weight of the BC loss added to the actor loss (needs demo actions)",
+                          flag="bc-weight")
     bc_anneal_steps: int = _f(100_000, "agent steps over which the BC weight decays linearly to 0")
     # --- evaluation, logging, checkpoints
     eval_every_frames: int = _f(20_000, "frames between evaluations (also at frame 0)")
@@ -131,39 +137,49 @@ class Config:
             raise ConfigError(f"config key 'gamma' must be in (0, 1], got {self.gamma!r}")
         if not 0.0 < self.critic_tau <= 1.0:
             raise ConfigError(f"config key 'critic_tau' must be in (0, 1], got {self.critic_tau!r}")
-        if self.obs_type not in ("pixels", "states"):
-            raise ConfigError(f"config key 'obs_type' must be pixels or states, got {self.obs_type!r}")
-        if self.precision not in ("fp32", "bf16"):
-            raise ConfigError(f"config key 'precision' must be fp32 or bf16, got {self.precision!r}")
-        if not re.fullmatch(r"(cpu|cuda(:\d+)?)", self.device):
-            raise ConfigError(f"config key 'device' must be cpu or cuda[:N], got {self.device!r}")
-        if self.stop_return > 0 and self.method != "rl":
-            raise ConfigError(f"config key 'stop_return' is for rl runs only: {self.method} may not use the true "
-                              "reward, not even to decide when to stop")
-        self._validate_imitation()
+        self._validate_choices()
+        if not re.fullmatch(r"(auto|cpu|cuda(:\d+)?)", self.device):
+            raise ConfigError(f"config key 'device' must be cpu, cuda[:N] or auto, got {self.device!r}")
+        self._validate_method()
         try:
             parse_schedule(self.std_schedule)
         except ValueError as exc:
             raise ConfigError(f"config key 'std_schedule': {exc}") from None
         return self
 
-    def _validate_imitation(self) -> None:
-        from patchail.augment import DISC_AUGMENTATIONS
-        from patchail.rewards.functional import AGGREGATIONS, REWARD_KINDS, SIMILARITY_MODES
-
-        choices = {"method": ("rl", *IMITATION_METHODS), "disc_aug": DISC_AUGMENTATIONS,
-                   "reward_kind": REWARD_KINDS, "aggregation": AGGREGATIONS, "similarity": SIMILARITY_MODES}
-        for key, allowed in choices.items():
+    def _validate_choices(self) -> None:
+        for key, allowed in literal_choices().items():
             if getattr(self, key) not in allowed:
                 raise ConfigError(f"config key {key!r} must be one of {', '.join(allowed)}, got {getattr(self, key)!r}")
+
+    def _validate_method(self) -> None:
+        # the registry is asked at call time: its method classes import this module
+        from patchail.agents.registry import check_method, is_imitation, method_class
+
+        check_method(self.method)
+        if not is_imitation(self.method):
+            return
+        method = method_class(self.method)
+        if self.stop_return > 0:
+            raise ConfigError(f"config key 'stop_return' is for rl runs only: {self.method} may not use the true "
+                              "reward, not even to decide when to stop")
         if not 0 <= self.disc_frames <= self.frame_stack:
             raise ConfigError(f"config key 'disc_frames' must be in 0..frame_stack ({self.frame_stack}), "
                               f"got {self.disc_frames}")
-        if self.disc_frames and self.method in ("shared-enc", "indep-enc"):
+        if self.disc_frames and not method.has_patches:
             raise ConfigError(f"config key 'disc_frames' is for the patch methods; {self.method} judges whole "
                               "observations through an encoder")
-        if self.method != "rl" and self.obs_type != "pixels":
+        if self.obs_type != "pixels":
             raise ConfigError(f"config key 'obs_type' must be pixels for imitation (method {self.method!r})")
+
+    def resolved(self) -> "Config":
+        """This config with its ``auto`` values decided by the hardware (:mod:`patchail.hardware`):
+        ``device``, ``precision`` and ``num_threads`` (0: every core). A run stores and shows these."""
+        from patchail.hardware import resolve_device, resolve_precision, resolve_threads
+
+        device = resolve_device(self.device)
+        return self.replace(device=device, precision=resolve_precision(self.precision, device),
+                            num_threads=resolve_threads(self.num_threads))
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -174,6 +190,34 @@ class Config:
 
 def field_docs(cls=Config) -> dict[str, str]:
     return {f.name: f.metadata.get("doc", "") for f in fields(cls)}
+
+
+@functools.cache
+def field_types() -> dict[str, Any]:
+    """Each :class:`Config` field's resolved type (``int``, ``bool``, a ``Literal``, ...)."""
+    return typing.get_type_hints(Config)
+
+
+@functools.cache
+def literal_choices() -> dict[str, tuple]:
+    """The allowed values of every field whose type is a ``Literal`` of :mod:`patchail.options`."""
+    return {k: choices(t) for k, t in field_types().items() if typing.get_origin(t) is typing.Literal}
+
+
+def train_flags() -> dict[str, str]:
+    """``patchail train`` flags (``kernel-size``) -> the config keys they set (``disc_kernel_size``)."""
+    return {f.metadata["flag"]: f.name for f in fields(Config) if f.metadata.get("flag")}
+
+
+def grids() -> dict[str, list[dict[str, Any]]]:
+    """The paper's ablation grids by name (``patchail sweep --grid``): each a list of config
+    overrides, one per value of the field that declares the grid."""
+    out = {}
+    for f in fields(Config):
+        if f.metadata.get("grid"):
+            values = f.metadata["grid_values"] or literal_choices()[f.name]
+            out[f.metadata["grid"]] = [{f.name: v, **f.metadata["grid_with"]} for v in values]
+    return out
 
 
 def parse_schedule(spec: str):
@@ -199,7 +243,8 @@ def parse_schedule(spec: str):
 
 
 def _paper() -> Config:
-    return Config()
+    # the hardware decides device and precision (a run shows and stores what they resolved to)
+    return Config(device="auto", precision="auto")
 
 
 def _cpu() -> Config:
@@ -210,7 +255,8 @@ def _cpu() -> Config:
         action_repeat=8,
         image_size=64,
         fast_render=True,
-        precision="bf16",
+        device="auto",
+        precision="auto",
         batch_size=128,
         hidden_dim=256,
         lr=5e-4,
@@ -225,6 +271,8 @@ def _cpu() -> Config:
         checkpoint_every_frames=20_000,
         disc_lr=5e-4,
         disc_batch_size=64,
+        gp_form="one-sided",  # the form its learning checks ran with (docs/presets.md)
+        gp_output="mean",
         disc_width=8,
         disc_hidden_dim=256,
         feature_target_every_steps=1_000,
@@ -251,6 +299,8 @@ def _smoke() -> Config:
         checkpoint_every_frames=1_000,
         disc_batch_size=8,
         disc_width=8,
+        gp_form="one-sided",
+        gp_output="mean",
         disc_hidden_dim=32,
         feature_target_every_steps=100,
         bc_anneal_steps=500,
@@ -283,18 +333,18 @@ PRESETS = {"paper": _paper, "cpu": _cpu, "smoke": _smoke, "state-expert": _state
 
 def coerce(key: str, raw: str) -> Any:
     """Parse ``raw`` (a string from the command line) into the type of field ``key``."""
-    types = {f.name: f.type for f in fields(Config)}
+    types = field_types()
     if key not in types:
         raise ConfigError(f"unknown config key {key!r}; known keys: {', '.join(sorted(types))}")
     kind = types[key]
     try:
-        if kind in ("bool", bool):
+        if kind is bool:
             if raw.lower() in ("1", "true", "yes", "on"):
                 return True
             if raw.lower() in ("0", "false", "no", "off"):
                 return False
             raise ValueError(raw)
-        if kind in ("int", int):
+        if kind is int:
             try:
                 return int(raw)
             except ValueError:
@@ -302,11 +352,11 @@ def coerce(key: str, raw: str) -> Any:
                 if not value.is_integer():
                     raise
                 return int(value)
-        if kind in ("float", float):
+        if kind is float:
             return float(raw)
         return raw
     except ValueError:
-        raise ConfigError(f"config key {key!r} expects {kind}, got {raw!r}") from None
+        raise ConfigError(f"config key {key!r} expects {getattr(kind, '__name__', kind)}, got {raw!r}") from None
 
 
 def make_config(preset: str = "paper", **overrides: Any) -> Config:
@@ -320,20 +370,28 @@ def make_config(preset: str = "paper", **overrides: Any) -> Config:
             raise ConfigError(f"unknown config key {key!r}; known keys: {', '.join(sorted(names))}")
     overrides = {k: v for k, v in overrides.items() if v is not None}
     method = overrides.get("method", base.method)
-    method_defaults = dict(METHOD_DEFAULTS.get(method, {}))
-    if method != "rl":
-        method_defaults.update(IMITATION_PRESET_DEFAULTS.get(preset, {}))
-    if method in AIL_METHODS:
-        method_defaults.update(AIL_PRESET_DEFAULTS.get(preset, {}))
-    if method in PATCH_METHODS:
-        method_defaults.update(PATCH_PRESET_DEFAULTS.get(preset, {}))
-    return base.replace(**{**method_defaults, **overrides}).validate()
+    from patchail.agents.registry import is_imitation, method_class
+
+    if is_imitation(method):  # the method's own defaults (the paper's table), then its preset changes
+        overrides = {**method_class(method).config_defaults(preset), **overrides}
+    return base.replace(**overrides).validate()
+
+
+#: Keys added to :class:`Config` after runs were written without them, with the value those runs
+#: behaved by (a key not listed here takes its default).
+ADDED_KEYS = {"gp_form": "one-sided", "gp_output": "mean"}
+
+
+def saved_defaults() -> dict[str, Any]:
+    """What a key missing from a saved config means: :data:`ADDED_KEYS`, else the default."""
+    return {**Config().to_dict(), **ADDED_KEYS}
 
 
 def config_from_dict(data: dict[str, Any]) -> Config:
-    """A config saved by :meth:`Config.to_dict`; keys added to :class:`Config` since take their defaults."""
+    """A config saved by :meth:`Config.to_dict`; keys added to :class:`Config` since take the value
+    the run behaved by (:func:`saved_defaults`)."""
     names = {f.name for f in fields(Config)}
     unknown = set(data) - names
     if unknown:
         raise ConfigError(f"unknown config keys {sorted(unknown)}")
-    return Config(**data).validate()
+    return Config(**{**ADDED_KEYS, **data}).validate()

@@ -50,10 +50,18 @@ class Encoder(nn.Module):
         self.feature_map = (channels, side, side)
         self.repr_dim = channels * side * side
         self.apply(orthogonal_init)
+        self.use_memory_format(torch.channels_last)
+
+    def use_memory_format(self, memory_format: torch.memory_format) -> "Encoder":
+        """Run the convolutions in ``memory_format``. Channels-last (NHWC, the default) is the
+        layout oneDNN's convolutions are fastest in, in fp32 and bf16 alike (docs/benchmarks.md);
+        the features and the weights' logical layout are the same in either."""
+        self.memory_format = memory_format
+        return self.to(memory_format=memory_format)
 
     def forward_maps(self, obs: torch.Tensor) -> torch.Tensor:
         """Last conv feature maps ``(B, channels, side, side)``; used for attention maps."""
-        return self.convs[1:](scaled_first_conv(self.convs[0], obs))
+        return self.convs[1:](scaled_first_conv(self.convs[0], obs.contiguous(memory_format=self.memory_format)))
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         return self.forward_maps(obs).flatten(1)

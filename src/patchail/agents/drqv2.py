@@ -4,18 +4,24 @@ Read top to bottom: :meth:`DrQV2Agent.act` picks actions, :meth:`DrQV2Agent.upda
 critic step (which alone trains the encoder) and one actor step on features the actor cannot
 backpropagate into, then soft-updates the target critic. Update methods return metric dicts
 of detached tensors (no host sync in the hot path); the trainer converts them when logging.
+
+It is a *base learner* of the imitation core (:mod:`patchail.agents.imitation`): an imitation
+method calls :meth:`DrQV2Agent.update_on_rewards` with its own rewards and
+:meth:`DrQV2Agent.bc_loss` for behaviour cloning.
 """
 
 from __future__ import annotations
 
 import contextlib
 import copy
+from typing import Callable
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 
 from patchail.config import Config, parse_schedule
+from patchail.data.batches import ReplayBatch
 from patchail.networks import Actor, Critic, Encoder, IdentityEncoder, random_shift
 
 
@@ -32,7 +38,7 @@ def sample_clipped(mean: torch.Tensor, std: float, clip: float, generator: torch
 
 def adam(params, lr: float) -> torch.optim.Adam:
     """Adam with the fused kernel: one pass over all parameters instead of a loop of small ops
-    per tensor (9 % off a state-based DDPG update on one CPU thread, docs/benchmarks.md)."""
+    per tensor (faster for the many small tensors of these networks; docs/benchmarks.md measures it)."""
     return torch.optim.Adam(params, lr=lr, fused=True)
 
 
@@ -46,15 +52,18 @@ class DrQV2Agent:
             the identity and there is no augmentation: DDPG on states, for experts).
         action_dim: action size ``A``.
         cfg: run configuration (learner fields are used).
+        with_critic: ``False`` builds the policy alone (encoder and actor), for behaviour
+            cloning, which never uses a critic.
     """
 
     metric_keys = ("train/critic_loss", "train/critic_q", "train/critic_target", "train/actor_loss",
                    "train/actor_std", "train/actor_saturation", "train/batch_reward")
 
-    def __init__(self, obs_shape: tuple[int, int, int], action_dim: int, cfg: Config) -> None:
+    def __init__(self, obs_shape: tuple[int, ...], action_dim: int, cfg: Config, with_critic: bool = True) -> None:
         self.cfg = cfg
         self.device = torch.device(cfg.device)
         self.action_dim = action_dim
+        self.with_critic = with_critic
         with torch.random.fork_rng(devices=[]):  # seeded initial weights, global RNG untouched
             torch.manual_seed(cfg.seed)
             if len(obs_shape) == 1:
@@ -63,11 +72,13 @@ class DrQV2Agent:
                 self.encoder = Encoder(obs_shape[0], obs_shape[1], cfg.encoder_channels).to(self.device)
             repr_dim = self.encoder.repr_dim
             self.actor = Actor(repr_dim, action_dim, cfg.feature_dim, cfg.hidden_dim).to(self.device)
-            self.critic = Critic(repr_dim, action_dim, cfg.feature_dim, cfg.hidden_dim).to(self.device)
-        self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
-        # One Adam over encoder + critic equals separate ones: Adam is per-parameter.
-        self.critic_opt = adam(list(self.encoder.parameters()) + list(self.critic.parameters()), cfg.lr)
-        self.actor_opt = adam(self.actor.parameters(), cfg.lr)
+            if with_critic:
+                self.critic = Critic(repr_dim, action_dim, cfg.feature_dim, cfg.hidden_dim).to(self.device)
+        if with_critic:
+            self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
+            # One Adam over encoder + critic equals separate ones: Adam is per-parameter.
+            self.critic_opt = adam(list(self.encoder.parameters()) + list(self.critic.parameters()), cfg.lr)
+            self.actor_opt = adam(self.actor.parameters(), cfg.lr)
         self.std = parse_schedule(cfg.std_schedule)
         self.generator = torch.Generator(device=self.device)
         self.generator.manual_seed(cfg.seed)
@@ -83,11 +94,19 @@ class DrQV2Agent:
             return obs
         return random_shift(obs, self.cfg.aug_pad, self.generator)
 
-    def to_device(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-        return {k: v.to(self.device, non_blocking=True) for k, v in batch.items()}
+    def modules(self) -> dict[str, torch.nn.Module]:
+        """The trained networks by name (what a divergence check inspects)."""
+        nets = {"encoder": self.encoder, "actor": self.actor}
+        if self.with_critic:
+            nets["critic"] = self.critic
+        return nets
+
+    def policy_parameters(self) -> list[torch.nn.Parameter]:
+        """Encoder and actor parameters: what behaviour cloning trains."""
+        return list(self.encoder.parameters()) + list(self.actor.parameters())
 
     def train(self, training: bool = True) -> None:
-        for m in (self.encoder, self.actor, self.critic):
+        for m in self.modules().values():
             m.train(training)
 
     # ------------------------------------------------------------------ acting
@@ -166,35 +185,51 @@ class DrQV2Agent:
         for p, tp in zip(self.critic.parameters(), self.critic_target.parameters()):
             tp.lerp_(p, tau)
 
-    def update(self, batch: dict[str, torch.Tensor], step: int) -> dict[str, torch.Tensor]:
-        """One DrQ-v2 update on a replay batch (see :meth:`ReplayBuffer.sample`)."""
-        batch = self.to_device(batch)
-        obs = self.augment(batch["obs"])
-        next_obs = self.augment(batch["next_obs"])
-        metrics, h = self.update_critic(obs, batch["action"], batch["reward"], batch["discount"],
-                                        next_obs, step)
-        metrics.update(self.update_actor(h, step))
+    def update_on_rewards(self, batch: ReplayBatch, reward: torch.Tensor, step: int,
+                          actor_extra: Callable[[], torch.Tensor | None] | None = None) -> dict[str, torch.Tensor]:
+        """One learner step on ``batch`` (on this agent's device) with the n-step ``reward`` ``(B,)``
+        given by the caller: critic and encoder, then actor, then the target critic.
+
+        ``actor_extra()`` is called between the critic and the actor step; a tensor it returns
+        (a scalar depending on the actor, e.g. an annealed BC term) is added to the actor loss.
+        """
+        obs = self.augment(batch.obs)
+        next_obs = self.augment(batch.next_obs)
+        metrics, h = self.update_critic(obs, batch.action, reward, batch.discount, next_obs, step)
+        metrics.update(self.update_actor(h, step, extra_loss=actor_extra() if actor_extra else None))
         self.soft_update_target()
-        metrics["train/batch_reward"] = batch["reward"].mean()
         return metrics
+
+    def update(self, batch: ReplayBatch, step: int) -> dict[str, torch.Tensor]:
+        """One DrQ-v2 update on the true rewards of a replay batch (see :meth:`ReplayBuffer.sample`)."""
+        batch = batch.to(self.device)
+        metrics = self.update_on_rewards(batch, batch.reward, step)
+        metrics["train/batch_reward"] = batch.reward.mean()
+        return metrics
+
+    def bc_loss(self, obs: torch.Tensor, action: torch.Tensor, train_encoder: bool) -> torch.Tensor:
+        """Behaviour cloning: mean squared error between the actor's mean action on augmented
+        ``obs`` ``(B, 3k, H, W)`` and the expert's ``action`` ``(B, A)``. With ``train_encoder=False``
+        the features are detached (in DrQ-v2 only the critic trains the encoder)."""
+        with torch.set_grad_enabled(train_encoder and torch.is_grad_enabled()), self.autocast():
+            h = self.encoder(self.augment(obs))
+        with self.autocast():
+            return F.mse_loss(self.actor(h).float(), action.float())
 
     # ------------------------------------------------------------------ persistence
     def state_dict(self) -> dict:
-        return {
-            "encoder": self.encoder.state_dict(),
-            "actor": self.actor.state_dict(),
-            "critic": self.critic.state_dict(),
-            "critic_target": self.critic_target.state_dict(),
-            "critic_opt": self.critic_opt.state_dict(),
-            "actor_opt": self.actor_opt.state_dict(),
-            "generator": self.generator.get_state(),
-        }
+        state = {name: net.state_dict() for name, net in self.modules().items()}
+        if self.with_critic:
+            state.update(critic_target=self.critic_target.state_dict(), critic_opt=self.critic_opt.state_dict(),
+                         actor_opt=self.actor_opt.state_dict())
+        state["generator"] = self.generator.get_state()
+        return state
 
     def load_state_dict(self, state: dict) -> None:
-        self.encoder.load_state_dict(state["encoder"])
-        self.actor.load_state_dict(state["actor"])
-        self.critic.load_state_dict(state["critic"])
-        self.critic_target.load_state_dict(state["critic_target"])
-        self.critic_opt.load_state_dict(state["critic_opt"])
-        self.actor_opt.load_state_dict(state["actor_opt"])
+        for name, net in self.modules().items():
+            net.load_state_dict(state[name])
+        if self.with_critic:
+            self.critic_target.load_state_dict(state["critic_target"])
+            self.critic_opt.load_state_dict(state["critic_opt"])
+            self.actor_opt.load_state_dict(state["actor_opt"])
         self.generator.set_state(state["generator"].cpu())  # RNG states are CPU byte tensors

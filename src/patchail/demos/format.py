@@ -40,14 +40,15 @@ from typing import Any
 
 import numpy as np
 
-from patchail.training.checkpoint import atomic_write_bytes
+from patchail.errors import PatchailError
+from patchail.io import atomic_write_bytes
 
 FORMAT = "patchail-demos"
 FORMAT_VERSION = 1
 KINDS = ("states", "pixels")
 
 
-class DemoFormatError(ValueError):
+class DemoFormatError(PatchailError, ValueError):
     """A demo file is unreadable or inconsistent; the message names the file and the problem."""
 
 

@@ -19,7 +19,7 @@ import numpy as np
 
 from patchail.data import ReplayBuffer
 from patchail.demos.format import Demos, DemoFormatError
-from patchail.training.checkpoint import atomic_write_bytes
+from patchail.io import atomic_write_bytes
 
 
 class RendererMismatchWarning(UserWarning):

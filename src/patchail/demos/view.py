@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from patchail.demos.format import Demos, DemoFormatError
-from patchail.training.checkpoint import atomic_write_bytes
+from patchail.io import atomic_write_bytes
 
 
 def episode_frames(demos: Demos, episode: int, image_size: int, every: int = 2) -> tuple[np.ndarray, np.ndarray]:

@@ -9,6 +9,7 @@ import numpy as np
 import torch
 from gymnasium import spaces
 
+from patchail.errors import PatchailError
 from patchail.envs.rendering import ensure_gl_backend
 
 ensure_gl_backend()
@@ -31,7 +32,7 @@ PAPER_TASKS: tuple[str, ...] = (
 DEFAULT_CAMERA: dict[str, int] = {"quadruped": 2}
 
 
-class UnknownTaskError(ValueError):
+class UnknownTaskError(PatchailError, ValueError):
     """The task name matches no dm_control ``domain_task``."""
 
 
@@ -69,8 +70,8 @@ class DMCEnv:
     through :meth:`render_frame`.
 
     Args:
-        fast_render: skip shadows, reflections and multisampling (about 10x faster in software
-            rendering). This *changes the images*; keep it off for paper fidelity, and use the same
+        fast_render: skip shadows, reflections and multisampling (much faster in software
+            rendering; docs/benchmarks.md). This *changes the images*; keep it off for paper fidelity, and use the same
             setting for demonstrations and the learner.
     """
 

@@ -13,6 +13,9 @@ import ctypes.util
 import os
 import sys
 
+from patchail.errors import PatchailError
+
+
 #: Debian packages that provide the backends, named in the error message.
 DEBIAN_GL_PACKAGES = "libegl1 libgl1 libgl1-mesa-dri libegl-mesa0 libosmesa6"
 
@@ -22,7 +25,7 @@ _LIBRARIES = {
 }
 
 
-class RenderingUnavailableError(RuntimeError):
+class RenderingUnavailableError(PatchailError, RuntimeError):
     """No headless OpenGL backend could be loaded."""
 
 

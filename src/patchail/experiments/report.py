@@ -16,12 +16,14 @@ from pathlib import Path
 
 import numpy as np
 
+from patchail.config import RL
+from patchail.errors import PatchailError
 from patchail.experiments.paper_table import SOURCE, paper_value
 from patchail.experiments.sweep import run_status
-from patchail.training.checkpoint import atomic_write_bytes
+from patchail.io import atomic_write_bytes, read_csv
 
 
-class ReportError(ValueError):
+class ReportError(PatchailError, ValueError):
     """Nothing to report; one line naming the directory."""
 
 
@@ -37,6 +39,7 @@ class Run:
     frame: int  # furthest frame reached (eval or train log)
     elapsed_s: float
     state: str
+    similarity: dict[int, float] = field(default_factory=dict)  # frame -> mean Sim (PatchAIL-W/-B only)
 
 
 @dataclass
@@ -50,13 +53,6 @@ class Group:
         return [r.evals[frame] for r in self.runs if frame in r.evals]
 
 
-def _read_csv(path: Path) -> list[dict[str, str]]:
-    if not path.is_file():
-        return []
-    with open(path, newline="") as fh:
-        return list(csv.DictReader(fh))
-
-
 def collect_runs(results: str | Path) -> list[Run]:
     """Every run directory (a ``config.json``) under ``results``."""
     runs = []
@@ -66,20 +62,40 @@ def collect_runs(results: str | Path) -> list[Run]:
             cfg = json.loads(cfg_path.read_text())
         except json.JSONDecodeError:
             continue
-        method = cfg.get("method", "rl")
-        label = run.parent.name if run.parent.name.split("+")[0] == method else method
+        method = cfg.get("method", RL)
+        # a sweep's layout is task/method[+variant]/seedS (RunSpec.name): its middle part labels the run
+        parts = run.relative_to(results).parts
+        in_sweep_layout = len(parts) >= 3 and parts[-3] == cfg["task"] and parts[-1] == f"seed{cfg['seed']}"
+        label = parts[-2] if in_sweep_layout else method
         evals = {}
-        for row in _read_csv(run / "eval.csv"):
+        for row in read_csv(run / "eval.csv"):
             try:
                 evals[int(row["frame"])] = float(row["return"])
             except (KeyError, ValueError):
                 continue
-        train = _read_csv(run / "train.csv")
+        train = read_csv(run / "train.csv")
         elapsed = float(train[-1]["elapsed_s"]) if train and train[-1].get("elapsed_s") else float("nan")
         frame = max([*evals, *(int(r["frame"]) for r in train if r.get("frame"))], default=0)
         runs.append(Run(run, cfg["task"], method, label, int(cfg["seed"]), int(cfg["frames"]), evals, frame,
-                        elapsed, run_status(run)))
+                        elapsed, run_status(run), _similarity(method, train)))
     return runs
+
+
+def _similarity(method: str, train: list[dict[str, str]]) -> dict[int, float]:
+    """``frame -> similarity`` of the ``train.csv`` rows of a method whose reward uses it."""
+    from patchail.agents.registry import is_imitation, method_class
+
+    if not (is_imitation(method) and method_class(method).uses_similarity):
+        return {}
+    out = {}
+    for row in train:
+        try:
+            value = float(row.get("similarity", "nan"))
+        except ValueError:
+            continue
+        if math.isfinite(value):
+            out[int(row["frame"])] = value
+    return out
 
 
 def group_runs(runs: list[Run]) -> dict[tuple[str, str], Group]:
@@ -156,34 +172,46 @@ def csv_table(rows: list[dict]) -> str:
 
 
 # ---------------------------------------------------------------------- curves
-def curve(g: Group) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """``(frames, mean, std, n)`` over the seeds that reached each eval frame."""
-    frames = sorted({f for r in g.runs for f in r.evals})
-    vals = [g.at(f) for f in frames]
+def curve(g: Group, series: str = "evals") -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(frames, mean, std, n)`` over the seeds that reached each frame of ``series`` (``evals``,
+    or ``similarity``)."""
+    frames = sorted({f for r in g.runs for f in getattr(r, series)})
+    vals = [[getattr(r, series)[f] for r in g.runs if f in getattr(r, series)] for f in frames]
     return (np.array(frames), np.array([np.mean(v) for v in vals]), np.array([np.std(v) for v in vals]),
             np.array([len(v) for v in vals]))
 
 
-def plot_task(task: str, groups: list[Group]) -> tuple[bytes, bytes]:
-    """PNG and SVG of one task's learning curves (mean ± std shaded, one colour per method)."""
+def task_figure(task: str, groups: list[Group], series: str = "evals"):
+    """One task's curves (mean ± std shaded, one colour per method): eval returns with the
+    paper's expert return dashed, or the similarity of PatchAIL-W/-B (App. B.4)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
+
+    from patchail.experiments.paper_table import EXPERT
 
     fig = Figure(figsize=(6.4, 4.2))
     FigureCanvasAgg(fig)
     ax = fig.subplots()
     for i, g in enumerate(sorted(groups, key=lambda g: g.label)):
-        x, mean, std, n = curve(g)
+        x, mean, std, n = curve(g, series)
         if len(x) == 0:
             continue
         color = f"C{i % 10}"
         ax.plot(x, mean, color=color, label=f"{g.label} ({len(g.runs)} seeds)")
         ax.fill_between(x, mean - std, mean + std, color=color, alpha=0.2, linewidth=0)
+    if series == "evals" and task in EXPERT:
+        ax.axhline(EXPERT[task][0], color="black", linestyle="--", linewidth=1, label="expert (paper)")
     ax.set_xlabel("frames")
-    ax.set_ylabel("eval return (true reward)")
-    ax.set_title(task)
+    ax.set_ylabel("eval return (true reward)" if series == "evals" else "similarity to the expert (Sim)")
+    ax.set_title(task if series == "evals" else f"{task}: similarity over training")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
+    return fig
+
+
+def plot_task(task: str, groups: list[Group], series: str = "evals") -> tuple[bytes, bytes]:
+    """PNG and SVG of :func:`task_figure`."""
+    fig = task_figure(task, groups, series)
     png, svg = io.BytesIO(), io.BytesIO()
     fig.savefig(png, format="png", dpi=120, bbox_inches="tight")
     fig.savefig(svg, format="svg", bbox_inches="tight")
@@ -219,13 +247,19 @@ def write_report(results: str | Path, out: str | Path | None = None, at: list[in
     written = []
 
     def put(name: str, data: bytes) -> None:
-        atomic_write_bytes(out / name, lambda fh: fh.write(data))
+        atomic_write_bytes(out / name, data)
         written.append(name)
 
     for task in sorted({r.task for r in runs}):
-        png, svg = plot_task(task, [g for g in groups.values() if g.task == task])
+        task_groups = [g for g in groups.values() if g.task == task]
+        png, svg = plot_task(task, task_groups)
         put(f"curves_{task}.png", png)
         put(f"curves_{task}.svg", svg)
+        similar = [g for g in task_groups if any(r.similarity for r in g.runs)]
+        if similar:
+            png, svg = plot_task(task, similar, series="similarity")
+            put(f"similarity_{task}.png", png)
+            put(f"similarity_{task}.svg", svg)
     rows = table_rows(groups, at)
     put("table.md", markdown_table(rows, at).encode())
     put("table.csv", csv_table(rows).encode())

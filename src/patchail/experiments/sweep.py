@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import os
+import queue
 import subprocess
 import sys
 import time
@@ -19,22 +20,20 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-from patchail.training.checkpoint import atomic_write_bytes
+from patchail.config import grids
+from patchail.errors import PatchailError
+from patchail.io import atomic_write_bytes
 
-#: Ablation grids of the paper, by name: each is a list of config overrides (one run set each).
-GRIDS: dict[str, list[dict[str, Any]]] = {
-    "aggregation": [{"aggregation": a} for a in ("mean", "max", "min", "median")],
-    "kernel-size": [{"disc_kernel_size": k} for k in (1, 2, 3, 4, 5, 8)],
-    # disc_frames=0: whole frame stacks, the paper's pair ablation on every preset (cpu defaults to 1)
-    "pair": [{"disc_pair": True, "disc_frames": 0}, {"disc_pair": False, "disc_frames": 0}],
-    "demos": [{"episodes": k} for k in (10, 5, 1)],
-    "disc-aug": [{"disc_aug": a} for a in ("shift", "cutout", "crop_resize", "randaugment", "none")],
-    "similarity": [{"similarity": s} for s in ("mean", "nearest")],
-    "reward": [{"reward_kind": r} for r in ("airl", "gail", "logd")],
-}
+#: Ablation grids of the paper, by name: each is a list of config overrides (one run set each),
+#: declared on the config fields they vary (:func:`patchail.config.grids`).
+GRIDS: dict[str, list[dict[str, Any]]] = grids()
+#: Config keys that say where a run executes, not what it computes: they do not name run directories.
+WHERE_KEYS = ("device", "num_threads")
+#: ``patchail sweep --backend`` values.
+BACKENDS = ("local", "ray")
 
 
-class SweepError(ValueError):
+class SweepError(PatchailError, ValueError):
     """A sweep specification that cannot run; one line naming the problem."""
 
 
@@ -76,8 +75,9 @@ class RunSpec:
 
     @property
     def variant(self) -> str:
-        """``key=value`` overrides joined by ``,`` (empty for the plain method)."""
-        return ",".join(f"{k}={_fmt(v)}" for k, v in self.overrides)
+        """``key=value`` overrides joined by ``,`` (empty for the plain method); where a run
+        executes (``device``, ``num_threads``) does not name it."""
+        return ",".join(f"{k}={_fmt(v)}" for k, v in self.overrides if k not in WHERE_KEYS)
 
     @property
     def name(self) -> str:
@@ -85,14 +85,25 @@ class RunSpec:
         method = self.method + (f"+{self.variant}" if self.variant else "")
         return f"{self.task}/{method}/seed{self.seed}"
 
+    def config(self):
+        """The resolved-on-demand config of this run, exactly as its command builds it."""
+        from patchail.agents.registry import is_imitation
+        from patchail.config import make_config
+
+        method = {"method": self.method} if is_imitation(self.method) else {}
+        return make_config(self.preset, task=self.task, seed=self.seed, frames=self.frames,
+                           **dict(self.overrides), **method)
+
     def command(self, out: Path) -> list[str]:
+        from patchail.agents.registry import is_imitation
+
         cmd = [sys.executable, "-m", "patchail.cli"]
-        if self.method == "rl":
-            cmd += ["rl"]
-        else:
+        if is_imitation(self.method):
             cmd += ["train", "--method", self.method]
             if self.demos:
                 cmd += ["--demos", self.demos]
+        else:
+            cmd += ["rl"]
         cmd += ["--task", self.task, "--preset", self.preset, "--seed", str(self.seed), "--out", str(out),
                 "--no-progress"]
         if self.frames is not None:
@@ -104,15 +115,20 @@ class RunSpec:
 
 def plan_sweep(tasks: list[str], methods: list[str], seeds: list[int], preset: str = "cpu",
                frames: int | None = None, sets: dict[str, Any] | None = None, grid: str | None = None,
-               demos_dir: str | None = None) -> list[RunSpec]:
-    """Every (task, method, seed, grid point) run, with the config of each validated up front."""
-    from patchail.config import IMITATION_METHODS, make_config
+               demos_dir: str | None = None, device: str | None = None) -> list[RunSpec]:
+    """Every (task, method, seed, grid point) run, with the config of each validated up front.
+    ``device`` (``--device``) is the same as ``sets={"device": ...}``: it reaches every run."""
+    from patchail.agents.registry import IMITATION_METHODS, is_imitation
+    from patchail.config import RL
+
+    if device is not None:
+        sets = {**(sets or {}), "device": device}
 
     if not tasks or not methods:
         raise SweepError("give at least one task (--tasks) and one method (--methods)")
     for m in methods:
-        if m not in ("rl", *IMITATION_METHODS):
-            raise SweepError(f"unknown method {m!r}; use rl or one of {', '.join(IMITATION_METHODS)}")
+        if m not in (RL, *IMITATION_METHODS):
+            raise SweepError(f"unknown method {m!r}; use {RL} or one of {', '.join(IMITATION_METHODS)}")
     if grid is not None and grid not in GRIDS:
         raise SweepError(f"unknown grid {grid!r}; known grids: {', '.join(GRIDS)}")
     from patchail.envs import split_task
@@ -128,13 +144,11 @@ def plan_sweep(tasks: list[str], methods: list[str], seeds: list[int], preset: s
         for method in methods:
             for point in points:
                 overrides = {**(sets or {}), **point}
-                method_overrides = dict(overrides)
-                if method != "rl":
-                    method_overrides["method"] = method
-                make_config(preset, task=task, seed=seeds[0], frames=frames, **method_overrides)  # fails early
-                for seed in seeds:
-                    runs.append(RunSpec(task, method, seed, preset, frames, tuple(sorted(overrides.items())),
-                                        demos if method != "rl" else None))
+                imitation = is_imitation(method)
+                specs = [RunSpec(task, method, seed, preset, frames, tuple(sorted(overrides.items())),
+                                 demos if imitation else None) for seed in seeds]
+                specs[0].config()  # a bad value fails here, before anything runs
+                runs.extend(specs)
     return runs
 
 
@@ -173,7 +187,7 @@ def _alive(pid: int) -> bool:
 
 def _write_status(run_dir: Path, **fields: Any) -> None:
     text = json.dumps(fields, indent=2).encode()
-    atomic_write_bytes(run_dir / "status.json", lambda fh: fh.write(text))
+    atomic_write_bytes(run_dir / "status.json", text)
 
 
 def execute(spec: RunSpec, results: Path, threads: int, gpu: str | None = None) -> dict[str, Any]:
@@ -196,20 +210,57 @@ def execute(spec: RunSpec, results: Path, threads: int, gpu: str | None = None) 
             "wall_s": time.time() - t0}
 
 
-# ---------------------------------------------------------------------- backends
-def default_workers() -> tuple[int, int, list[str | None]]:
-    """``(workers, threads per run, gpu per worker)``: one run per GPU, else one per 2 cores."""
+# ---------------------------------------------------------------------- resources and backends
+def gpu_count() -> int:
+    """CUDA devices torch sees (0 without a CUDA build)."""
     try:
         import torch
 
-        gpus = torch.cuda.device_count()
-    except Exception:  # noqa: BLE001 - no torch CUDA: CPU sweep
-        gpus = 0
+        return torch.cuda.device_count()
+    except Exception:  # noqa: BLE001 - no usable torch CUDA: a CPU sweep
+        return 0
+
+
+def check_runs_per_gpu(runs_per_gpu: int) -> None:
+    if runs_per_gpu < 1:
+        raise SweepError(f"--runs-per-gpu must be >= 1, got {runs_per_gpu}")
+
+
+def uses_gpu(spec: RunSpec) -> bool:
+    """Whether the run's device (after ``auto``) is a CUDA device."""
+    from patchail.hardware import resolve_device
+
+    return resolve_device(spec.config().device).startswith("cuda")
+
+
+def resources(spec: RunSpec, runs_per_gpu: int = 1) -> dict[str, float]:
+    """CPUs and GPUs one run needs, from its own config (preset *and* overrides): a GPU run takes
+    ``1 / runs_per_gpu`` of a GPU, so that many share one; a CPU run takes 2 cores (1 for smoke)."""
+    check_runs_per_gpu(runs_per_gpu)
+    if uses_gpu(spec):
+        return {"num_cpus": max(1, 4 // runs_per_gpu), "num_gpus": 1.0 / runs_per_gpu}
+    return {"num_cpus": 2 if spec.preset in ("cpu", "paper") else 1, "num_gpus": 0}
+
+
+
+def default_workers(runs_per_gpu: int = 1, gpus: int | None = None) -> tuple[int, int, list[str | None]]:
+    """``(workers, threads per run, one GPU slot per worker)``: ``runs_per_gpu`` runs on each GPU,
+    else one run per 2 cores."""
+    check_runs_per_gpu(runs_per_gpu)
+    gpus = gpu_count() if gpus is None else gpus
     cores = os.cpu_count() or 1
     if gpus:
-        return gpus, max(1, cores // gpus), [str(i) for i in range(gpus)]
+        slots: list[str | None] = [str(g) for g in range(gpus) for _ in range(runs_per_gpu)]
+        return len(slots), max(1, cores // len(slots)), slots
     workers = max(1, cores // 2)
     return workers, max(1, cores // workers), [None] * workers
+
+
+def plan_lines(runs: list[RunSpec], results: str | Path, runs_per_gpu: int = 1) -> list[str]:
+    """``--dry-run``: one JSON line per planned run (task, method, seed, preset, out, resources)."""
+    return [json.dumps({"task": r.task, "method": r.method, "seed": r.seed, "preset": r.preset,
+                        "out": str(Path(results) / r.name), "resources": resources(r, runs_per_gpu)})
+            for r in runs]
 
 
 @dataclass
@@ -223,13 +274,19 @@ class SweepResult:
 
 
 def run_sweep(runs: list[RunSpec], results: str | Path, backend: str = "local", workers: int | None = None,
-              address: str | None = None, log: Callable[[str], None] = print) -> SweepResult:
+              address: str | None = None, log: Callable[[str], None] = print, runs_per_gpu: int = 1) -> SweepResult:
     """Run every unfinished run of ``runs`` under ``results``; finished ones are skipped."""
+    check_runs_per_gpu(runs_per_gpu)
+    if backend not in BACKENDS:
+        raise SweepError(f"unknown backend {backend!r}; use {' or '.join(BACKENDS)}")
+    if any(uses_gpu(r) for r in runs) and gpu_count() == 0:
+        raise SweepError("the runs ask for a CUDA device but torch sees none; use --device cpu or a CUDA build "
+                         "of torch")
     results = Path(results)
     results.mkdir(parents=True, exist_ok=True)
     manifest = json.dumps({"runs": [{"name": r.name, "command": r.command(results / r.name)} for r in runs]},
                           indent=2).encode()
-    atomic_write_bytes(results / "sweep.json", lambda fh: fh.write(manifest))
+    atomic_write_bytes(results / "sweep.json", manifest)
     outcome = SweepResult()
     todo = []
     for r in runs:
@@ -246,21 +303,28 @@ def run_sweep(runs: list[RunSpec], results: str | Path, backend: str = "local", 
     if not todo:
         return outcome
     if backend == "local":
-        n, threads, gpus = default_workers()
-        n = workers or n
-        threads = max(1, (os.cpu_count() or 1) // n) if workers else threads
-        # threads only wait on child processes; run i uses GPU i mod n (one run per GPU at a time
-        # only when workers == GPUs, the default)
+        n, threads, slots = default_workers(runs_per_gpu)
+        if workers:
+            n, threads = workers, max(1, (os.cpu_count() or 1) // workers)
+        # a run takes a free GPU slot (runs_per_gpu slots per GPU) and gives it back when it ends;
+        # the pool's threads only wait on child processes
+        free: queue.Queue = queue.Queue()
+        for i in range(n):
+            free.put(slots[i % len(slots)])
+
+        def one(spec: RunSpec) -> dict[str, Any]:
+            slot = free.get()
+            try:
+                return execute(spec, results, threads, slot)
+            finally:
+                free.put(slot)
+
         with ThreadPoolExecutor(max_workers=n) as pool:
-            futures = [pool.submit(execute, spec, results, threads, gpus[i % len(gpus)] if gpus else None)
-                       for i, spec in enumerate(todo)]
-            for fut in as_completed(futures):
+            for fut in as_completed([pool.submit(one, spec) for spec in todo]):
                 _report(fut.result(), outcome, log)
-    elif backend == "ray":
-        for res in _run_ray(todo, results, address, workers):
-            _report(res, outcome, log)
     else:
-        raise SweepError(f"unknown backend {backend!r}; use local or ray")
+        for res in _run_ray(todo, results, address, workers, runs_per_gpu):
+            _report(res, outcome, log)
     return outcome
 
 
@@ -272,17 +336,7 @@ def _report(res: dict[str, Any], outcome: SweepResult, log) -> None:
         log(f"FAILED {res['name']} (exit {res['returncode']}); log: {res['log']}")
 
 
-def ray_resources(spec: RunSpec) -> dict[str, float]:
-    """CPUs and GPUs one run asks Ray for, from its preset's device."""
-    from patchail.config import make_config
-
-    cfg = make_config(spec.preset, task=spec.task)
-    if cfg.device.startswith("cuda"):
-        return {"num_cpus": 4, "num_gpus": 1}
-    return {"num_cpus": 2 if spec.preset in ("cpu", "paper") else 1, "num_gpus": 0}
-
-
-def _run_ray(todo: list[RunSpec], results: Path, address: str | None, workers: int | None):
+def _run_ray(todo: list[RunSpec], results: Path, address: str | None, workers: int | None, runs_per_gpu: int = 1):
     try:
         import ray
     except ImportError:
@@ -299,7 +353,7 @@ def _run_ray(todo: list[RunSpec], results: Path, address: str | None, workers: i
     try:
         pending = {}
         for spec in todo:
-            res = ray_resources(spec)
+            res = resources(spec, runs_per_gpu)
             threads = max(1, int(res["num_cpus"]))
             pending[_remote.options(**res).remote(spec, str(results.resolve()), threads)] = spec
         while pending:

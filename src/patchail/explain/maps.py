@@ -49,11 +49,19 @@ def spatial_attention(features: torch.Tensor, image_size: int) -> torch.Tensor:
     return F.interpolate(attn, size=(image_size, image_size), mode="bilinear", align_corners=False)[:, 0]
 
 
-def grad_cam(feature_maps: torch.Tensor, logits: torch.Tensor, image_size: int) -> torch.Tensor:
+#: GradCAM labels of a discriminator: the expert class (its logit ``z``) and the agent class (``-z``).
+GRADCAM_LABELS = ("expert", "non-expert")
+
+
+def grad_cam(feature_maps: torch.Tensor, logits: torch.Tensor, image_size: int, label: str = "expert") -> torch.Tensor:
     """GradCAM (Selvaraju et al.) of scalar logits ``(B,)`` w.r.t. feature maps ``(B, C, h, w)``
-    that produced them: ``ReLU(sum_c mean_xy(dz/dA_c) * A_c)``, resized to ``(B, H, W)``, each
-    map divided by its maximum (all-zero maps stay zero)."""
-    (grads,) = torch.autograd.grad(logits.sum(), feature_maps)
+    that produced them: ``ReLU(sum_c mean_xy(dS/dA_c) * A_c)`` for the class score ``S = z``
+    (``label="expert"``) or ``S = -z`` (``"non-expert"``: the logit of 1 - D), resized to
+    ``(B, H, W)``, each map divided by its maximum (all-zero maps stay zero)."""
+    if label not in GRADCAM_LABELS:
+        raise ValueError(f"GradCAM label must be one of {GRADCAM_LABELS}, got {label!r}")
+    score = logits if label == "expert" else -logits
+    (grads,) = torch.autograd.grad(score.sum(), feature_maps, retain_graph=True)
     weights = grads.float().mean(dim=(2, 3), keepdim=True)
     cam = F.relu((weights * feature_maps.float()).sum(1, keepdim=True))
     cam = F.interpolate(cam, size=(image_size, image_size), mode="bilinear", align_corners=False)[:, 0]

@@ -5,8 +5,8 @@ from the trained agent and from a random policy, and writes into the output dire
 
 * ``rewards.png`` - patch-reward heatmaps mapped back onto pixels (patch methods), one row per
   sample kind, one colour scale for all, the learner's scalar reward of each sample above it;
-* ``attention.png`` - the discriminator's spatial attention (every method), and ``gradcam.png``
-  for the encoder-based baselines;
+* ``attention.png`` - the discriminator's spatial attention, and ``gradcam.png``, GradCAM for
+  the expert and the non-expert label (every method);
 * ``samples.png`` - the raw frames side by side;
 * ``episode.mp4`` (or ``.gif``) - one episode with its heatmap (or attention) overlay and a
   running trace of the learner's reward;
@@ -25,14 +25,16 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from patchail.explain.maps import attention_weighted, grad_cam, pixel_reward_map, spatial_attention
+from patchail.errors import PatchailError
+from patchail.explain.maps import GRADCAM_LABELS, attention_weighted, grad_cam, pixel_reward_map, spatial_attention
 from patchail.rewards import reward_from_logits
-from patchail.training.checkpoint import CHECKPOINT_NAME, atomic_write_bytes, load_checkpoint
+from patchail.io import atomic_write_bytes
+from patchail.training.checkpoint import CHECKPOINT_NAME, load_checkpoint
 
 SAMPLE_KINDS = ("expert", "agent", "random")
 
 
-class ExplainError(ValueError):
+class ExplainError(PatchailError, ValueError):
     """A run directory or option that cannot be explained; one line naming the problem."""
 
 
@@ -52,8 +54,8 @@ class Samples:
 # ---------------------------------------------------------------------- loading
 def load_run(run_dir: str | Path, checkpoint: str | Path | None = None):
     """``(cfg, agent, frame)`` of a run's checkpoint (the imitation agent with its discriminator)."""
-    from patchail.agents import ImitationAgent
-    from patchail.config import AIL_METHODS, ConfigError, config_from_dict
+    from patchail.agents import IMITATION_METHODS, method_class, methods_where
+    from patchail.config import ConfigError, config_from_dict
 
     run = Path(run_dir)
     if not (run / "config.json").is_file():
@@ -62,9 +64,9 @@ def load_run(run_dir: str | Path, checkpoint: str | Path | None = None):
         cfg = config_from_dict(json.loads((run / "config.json").read_text()))
     except (json.JSONDecodeError, ConfigError, TypeError) as exc:
         raise ExplainError(f"{run / 'config.json'}: unreadable config ({exc})") from None
-    if cfg.method not in AIL_METHODS:
+    if cfg.method not in IMITATION_METHODS or not method_class(cfg.method).has_discriminator:
         raise ExplainError(f"{run}: method {cfg.method!r} has no discriminator to explain "
-                           f"(explain needs one of {', '.join(AIL_METHODS)})")
+                           f"(explain needs one of {', '.join(methods_where(has_discriminator=True))})")
     path = Path(checkpoint) if checkpoint else run / CHECKPOINT_NAME
     if not path.is_file():
         raise ExplainError(f"{run}: no checkpoint ({path.name}) yet; train first or pass --checkpoint")
@@ -74,7 +76,7 @@ def load_run(run_dir: str | Path, checkpoint: str | Path | None = None):
     actor = state["agent"]["actor"]
     last = max((k for k in actor if k.startswith("policy.") and k.endswith(".weight")), key=lambda k: int(k.split(".")[1]))
     action_dim = actor[last].shape[0]  # the policy MLP's output layer
-    agent = ImitationAgent(obs_shape, action_dim, cfg)
+    agent = method_class(cfg.method)(obs_shape, action_dim, cfg)
     agent.load_state_dict(state["agent"])
     agent.train(False)
     return cfg, agent, int(state["counters"]["frame"])
@@ -93,7 +95,7 @@ def collect(cfg, agent, kind: str, steps: int, seed: int, demos_path: str | None
                           frame_stack=cfg.frame_stack, fast_render=cfg.fast_render, check=False)
         n = min(steps, buf.num_steps - 1)
         batch = buf.gather(np.arange(n), next_obs_1=True)
-        return Samples(kind, batch["obs"], batch["next_obs_1"])
+        return Samples(kind, batch.obs, batch.next_obs_1)
     if kind not in ("agent", "random"):
         raise ExplainError(f"unknown sample kind {kind!r}; use {', '.join(SAMPLE_KINDS)}")
     from patchail.envs import make_env
@@ -126,19 +128,21 @@ def learner_rewards(agent, samples: Samples, expert_logits: torch.Tensor | None)
 
 def explain_samples(agent, samples: Samples, expert_logits, layer: int = -1, weighted: bool = False) -> dict:
     """Maps ``(N, H, W)`` of one sample set: ``reward`` (patch methods only), ``attention``, and
-    ``gradcam`` (encoder-based methods), plus the scalar ``reward_scalar`` ``(N,)``."""
-    from patchail.config import PATCH_METHODS
-
+    GradCAM for the expert and the non-expert label (``gradcam_expert``, ``gradcam_non-expert``;
+    for a patch discriminator, of the mean patch logit), plus the scalar ``reward_scalar`` ``(N,)``."""
     cfg = agent.cfg
     size = cfg.image_size
     out = {"reward_scalar": learner_rewards(agent, samples, expert_logits)}
     pixels = agent.pixel_pairs(samples.obs, samples.next_obs)
-    if cfg.method in PATCH_METHODS:
-        with torch.no_grad():
-            z = agent.disc(pixels).float()
-            feats = agent.disc.feature_maps(pixels)
-        if not -len(feats) <= layer < len(feats):
-            raise ExplainError(f"--layer {layer}: the patch discriminator has {len(feats)} hidden layers")
+    if agent.has_patches:
+        with torch.enable_grad():
+            feats, z = agent.disc.maps_and_logits(pixels)
+            if not -len(feats) <= layer < len(feats):
+                raise ExplainError(f"--layer {layer}: the patch discriminator has {len(feats)} hidden layers")
+            per_sample = z.float().flatten(1).mean(1)
+            for label in GRADCAM_LABELS:
+                out[f"gradcam_{label}"] = grad_cam(feats[layer], per_sample, size, label)
+        z, feats = z.detach().float(), [f.detach() for f in feats]
         geometry = agent.disc.geometry(size)
         out["reward"] = pixel_reward_map(reward_from_logits(z, cfg.reward_kind), geometry)
         out["attention"] = spatial_attention(feats[layer], size)
@@ -154,7 +158,8 @@ def explain_samples(agent, samples: Samples, expert_logits, layer: int = -1, wei
             parts.insert(0, encoder.forward_maps(samples.obs).flatten(1))
     with torch.enable_grad():
         logits = head(torch.cat(parts, 1))
-        out["gradcam"] = grad_cam(maps_next, logits, size)
+        for label in GRADCAM_LABELS:
+            out[f"gradcam_{label}"] = grad_cam(maps_next, logits, size, label)
     out["attention"] = spatial_attention(maps_next.detach(), size)
     return out
 
@@ -291,8 +296,6 @@ def explain_run(run_dir: str | Path, out: str | Path | None = None, demos: str |
                 weighted: bool = False, video: str = ".mp4", checkpoint: str | None = None,
                 seed: int = 0, log=print) -> dict:
     """Write the explanation pictures of a run; returns the summary (also ``summary.json``)."""
-    from patchail.config import PATCH_METHODS
-
     for kind in samples:
         if kind not in SAMPLE_KINDS:
             raise ExplainError(f"unknown sample kind {kind!r}; use {', '.join(SAMPLE_KINDS)}")
@@ -303,16 +306,15 @@ def explain_run(run_dir: str | Path, out: str | Path | None = None, demos: str |
     cfg, agent, frame = load_run(run_dir, checkpoint)
     out = Path(out) if out else Path(run_dir) / "explain"
     out.mkdir(parents=True, exist_ok=True)
-    patches = cfg.method in PATCH_METHODS
+    patches = agent.has_patches
     if not patches:
         log(f"note: {cfg.method}'s discriminator outputs one logit per sample, so there are no patch "
             "rewards to map; writing attention and GradCAM maps")
     sets = {kind: collect(cfg, agent, kind, steps, seed + i, demos) for i, kind in enumerate(samples)}
     expert_logits = None
-    if cfg.method in ("patchail-w", "patchail-b"):
+    if agent.uses_similarity:
         pool = sets.get("expert") or collect(cfg, agent, "expert", steps, seed, demos)
-        with torch.no_grad():
-            expert_logits = agent.logits(agent.pixel_pairs(pool.obs, pool.next_obs))
+        expert_logits = agent.expert_logits(agent.pixel_pairs(pool.obs, pool.next_obs))
     maps = {kind: explain_samples(agent, s, expert_logits, layer, weighted) for kind, s in sets.items()}
 
     files: dict[str, bytes] = {}
@@ -335,9 +337,13 @@ def explain_run(run_dir: str | Path, out: str | Path | None = None, demos: str |
                                         shared_scale=False)
     captions["attention.png"] = ("Spatial attention: channel-mean |activation| of the discriminator's "
                                  f"layer {layer} (encoder for the baselines), softmax over space.")
-    if not patches:
-        files["gradcam.png"] = map_mosaic(rows("gradcam"), title + ": GradCAM", "GradCAM (normalised)")
-        captions["gradcam.png"] = "GradCAM of the discriminator logit w.r.t. the encoder's last feature maps of s'."
+    files["gradcam.png"] = map_mosaic([(f"{kind}\nD: {label}", f, m, r) for label in GRADCAM_LABELS
+                                       for kind, f, m, r in rows(f"gradcam_{label}")],
+                                      title + ": GradCAM", "GradCAM (normalised)")
+    where = f"the patch discriminator's layer {layer} (of the mean patch logit)" if patches else \
+        "the encoder's last feature maps of s'"
+    captions["gradcam.png"] = (f"GradCAM w.r.t. {where}, for the expert label (the logit z) and the non-expert "
+                               "label (-z), one row per sample kind and label.")
     files["samples.png"] = frames_mosaic([(k, f, m) for k, f, _, m in rows("attention")], title + ": samples")
     captions["samples.png"] = "The newest frame of s' of each sample, with its learner reward."
     show = "agent" if "agent" in sets else next(iter(sets))
@@ -351,9 +357,9 @@ def explain_run(run_dir: str | Path, out: str | Path | None = None, demos: str |
                            for k, s in sets.items()},
                "files": sorted(files) + ["index.html", "summary.json"]}
     for name, data in files.items():
-        atomic_write_bytes(out / name, lambda fh, d=data: fh.write(d))
+        atomic_write_bytes(out / name, data)
     page = html_page(cfg, files, captions, summary)
-    atomic_write_bytes(out / "index.html", lambda fh: fh.write(page))
+    atomic_write_bytes(out / "index.html", page)
     text = json.dumps(summary, indent=2).encode()
-    atomic_write_bytes(out / "summary.json", lambda fh: fh.write(text))
+    atomic_write_bytes(out / "summary.json", text)
     return summary

@@ -93,7 +93,7 @@ class PatchDiscriminator(nn.Module):
             if n < len(self.layers) - 1:
                 mods.append(nn.LeakyReLU(0.2))
         self.net = nn.Sequential(*mods)
-        # NHWC: oneDNN (AMX on CPU) and cuDNN run these 4x4 convolutions ~1.7x faster in bf16
+        # NHWC: the layout in which oneDNN (AMX on CPU) and cuDNN run these 4x4 convolutions fastest in bf16
         self.to(memory_format=torch.channels_last)
 
     def geometry(self, image_size: int) -> PatchGeometry:
@@ -112,12 +112,17 @@ class PatchDiscriminator(nn.Module):
 
     def feature_maps(self, x: torch.Tensor) -> list[torch.Tensor]:
         """Activations after each LeakyReLU, for attention maps."""
+        return self.maps_and_logits(x)[0]
+
+    def maps_and_logits(self, x: torch.Tensor) -> tuple[list[torch.Tensor], torch.Tensor]:
+        """The activations after each LeakyReLU and the patch logits ``(B, P, P)`` of one forward
+        pass, the logits computed from those activations (so GradCAM can differentiate them)."""
         out, h = [], to_unit_range(x).contiguous(memory_format=torch.channels_last)
         for mod in self.net:
             h = mod(h)
             if isinstance(mod, nn.LeakyReLU):
                 out.append(h)
-        return out
+        return out, h.squeeze(1)
 
 
 def patch_grid(discriminator: PatchDiscriminator, image_size: int) -> tuple[int, int]:

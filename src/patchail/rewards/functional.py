@@ -11,9 +11,13 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-REWARD_KINDS = ("airl", "gail", "logd")
-AGGREGATIONS = ("mean", "max", "min", "median")
-SIMILARITY_MODES = ("mean", "nearest")
+from patchail.options import Aggregation, GPForm, GPOutput, RewardKind, SimilarityMode, choices
+
+REWARD_KINDS = choices(RewardKind)
+GP_FORMS = choices(GPForm)
+GP_OUTPUTS = choices(GPOutput)
+AGGREGATIONS = choices(Aggregation)
+SIMILARITY_MODES = choices(SimilarityMode)
 
 
 def patch_discriminator_loss(expert_logits: torch.Tensor, agent_logits: torch.Tensor) -> torch.Tensor:
@@ -32,35 +36,40 @@ def patch_discriminator_loss(expert_logits: torch.Tensor, agent_logits: torch.Te
 
 def gradient_penalty(discriminator, expert_x: torch.Tensor, agent_x: torch.Tensor, coef: float = 10.0,
                      alpha: torch.Tensor | None = None, generator: torch.Generator | None = None,
-                     one_sided: bool = True) -> torch.Tensor:
-    """Gradient penalty on per-sample interpolates (Gulrajani et al.), one-sided by default:
+                     one_sided: bool | None = None, form: str = "one-sided", output: str = "mean",
+                     return_norm: bool = False):
+    """Gradient penalty on per-sample interpolates (Gulrajani et al.):
 
-    ``coef * E[max(0, ||grad_x mean(z(x_hat))||_2 - 1)^2]`` (``one_sided=False``: ``(||.|| - 1)^2``)
-    with ``x_hat = alpha * x_E + (1 - alpha) * x_pi`` and one ``alpha ~ U(0, 1)`` per sample. For a
+    ``coef * mean_i (||grad_x out(x_hat_i)||_2 - 1)^2`` (``form="two-sided"``), or with
+    ``max(0, ||.|| - 1)`` (``form="one-sided"``), where ``x_hat = alpha * x_E + (1 - alpha) * x_pi``
+    with one ``alpha ~ U(0, 1)`` per sample, and ``out`` is the ``sum`` or the ``mean`` of the
+    sample's patch logits (``output``; a scalar output is its logit either way). For a
     :class:`PatchDiscriminator` the interpolation and gradient are in its network input space,
     pixels scaled to ``[-0.5, 0.5]``; any other callable gets the inputs as given (features for a
-    latent discriminator). For a patch output the gradient is that of the *mean* of the sample's
-    patch logits (for a scalar output, of the logit); the norm is over the sample's whole input
-    (``(C, H, W)`` for pixels); the penalties are averaged over the batch.
+    latent discriminator). The norm is over the sample's whole input (``(C, H, W)`` for pixels).
 
     Args:
         discriminator: a :class:`PatchDiscriminator`, or a callable from inputs to logits
             ``(B, P, P)`` / ``(B,)``.
         expert_x, agent_x: ``(B, ...)`` inputs of the same shape.
         alpha: optional ``(B,)`` interpolation weights (for tests).
+        one_sided: the older spelling of ``form`` (``True``: one-sided); wins where given.
+        return_norm: also return the mean per-sample gradient norm (detached), for logging.
     Returns:
-        scalar penalty.
+        scalar penalty (and the mean norm with ``return_norm``).
 
-    Deviations, both measured on bundled expert vs random cartpole frames (tests/test_rewards.py):
-    the paper leaves open how a patch output enters the penalty; the gradient of the *sum* of the
-    P*P logits would give each patch a 1/P^2 share of the bound, the mean treats a patch and a
-    scalar discriminator alike. The two-sided form at coefficient 10 collapsed the discriminator to
-    near-constant logits (ranking AUC 0.31), and applied on raw [0, 255] pixels instead it forced
-    huge gradients and the patch loss rose; the one-sided form bounds the slope without forcing it
-    and separated the two sets (AUC 1.0).
+    The paper gives the coefficient (10) but not how a patch output enters: the authors' code
+    penalises the gradient of the *sum*, two-sided (the ``paper`` preset). The mean gives each
+    patch a 1/P^2 share of the bound, so a patch and a scalar discriminator are treated alike,
+    and the one-sided form bounds the slope without forcing it (docs/rewards.md compares them).
     """
     from patchail.networks import to_unit_range
 
+    if one_sided is not None:
+        form = "one-sided" if one_sided else "two-sided"
+    if form not in GP_FORMS or output not in GP_OUTPUTS:
+        raise ValueError(f"gradient penalty form must be one of {GP_FORMS} and output one of {GP_OUTPUTS}, "
+                         f"got {form!r}, {output!r}")
     forward = getattr(discriminator, "logits_from_scaled", None)
     if forward is not None:
         e, a = to_unit_range(expert_x), to_unit_range(agent_x)
@@ -73,12 +82,15 @@ def gradient_penalty(discriminator, expert_x: torch.Tensor, agent_x: torch.Tenso
     alpha = alpha.view(-1, *([1] * (e.dim() - 1))).to(e.dtype)
     x_hat = (alpha * e + (1 - alpha) * a).requires_grad_(True)
     out = forward(x_hat).float()
-    per_sample = out.flatten(1).mean(1) if out.dim() > 1 else out  # (B,)
-    (grad,) = torch.autograd.grad(per_sample.sum(), x_hat, create_graph=True)
-    excess = grad.flatten(1).norm(2, dim=1) - 1.0
-    if one_sided:
+    if out.dim() > 1:
+        out = out.flatten(1).sum(1) if output == "sum" else out.flatten(1).mean(1)  # (B,)
+    (grad,) = torch.autograd.grad(out.sum(), x_hat, create_graph=True)
+    norm = grad.flatten(1).norm(2, dim=1)
+    excess = norm - 1.0
+    if form == "one-sided":
         excess = excess.clamp_min(0.0)
-    return coef * (excess ** 2).mean()
+    penalty = coef * (excess ** 2).mean()
+    return (penalty, norm.detach().mean()) if return_norm else penalty
 
 
 def reward_from_logits(logits: torch.Tensor, kind: str = "airl") -> torch.Tensor:

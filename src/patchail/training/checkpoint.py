@@ -1,51 +1,26 @@
 """Atomic checkpoints that load without executing code from the file.
 
-A checkpoint is one ``torch.save`` file of tensors and plain Python values, written to a
-temporary file in the same directory, flushed and fsync'ed, then renamed over the old one
-(``os.replace`` is atomic on POSIX), so a crash at any moment leaves either the old or the
+A checkpoint is one ``torch.save`` file of tensors and plain Python values, written through
+:func:`patchail.io.atomic_write_bytes`, so a crash at any moment leaves either the old or the
 new checkpoint, never a torn one. Loading uses ``torch.load(weights_only=True)``, which
 refuses arbitrary pickled objects.
 """
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import torch
 
+from patchail.errors import PatchailError
+from patchail.io import atomic_write_bytes
+
 CHECKPOINT_NAME = "checkpoint.pt"
 
 
-class CheckpointError(RuntimeError):
+class CheckpointError(PatchailError, RuntimeError):
     """A checkpoint file is missing, truncated or not ours."""
-
-
-def atomic_write_bytes(path: Path, writer) -> None:
-    """Call ``writer(fileobj)`` on a temp file next to ``path``, then atomically rename it."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    umask = os.umask(0)
-    os.umask(umask)
-    os.fchmod(fd, 0o666 & ~umask)  # mkstemp makes 0600; give the file the usual permissions
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            writer(fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-        dir_fd = os.open(path.parent, os.O_RDONLY)
-        try:
-            os.fsync(dir_fd)
-        finally:
-            os.close(dir_fd)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def save_checkpoint(path: Path, state: dict[str, Any]) -> None:

@@ -1,7 +1,7 @@
 """The imitation trainer: the :class:`Trainer` loop with expert demonstrations and a discriminator.
 
 Same run-directory contract as ``patchail rl``; ``eval.csv`` still reports the *true* return,
-for measurement only: the replay stores reward 0 and the learner only sees discriminator rewards.
+for measurement only: the replay stores reward 0 and the learner only sees the method's rewards.
 """
 
 from __future__ import annotations
@@ -9,13 +9,14 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from patchail.agents import BCAgent, ImitationAgent
-from patchail.config import AIL_METHODS, Config, ConfigError
+from patchail.config import Config, ConfigError
+from patchail.data import ImitationBatch
 from patchail.demos import demo_replay, load_demos
+from patchail.errors import PatchailError
 from patchail.training.trainer import Trainer
 
 
-class ImitationError(ValueError):
+class ImitationError(PatchailError, ValueError):
     """The demonstrations cannot be used with this configuration (one line, names the file)."""
 
 
@@ -32,16 +33,18 @@ class ImitationTrainer(Trainer):
     """``ImitationTrainer(cfg, out).run()``: ``cfg.method`` learns from ``cfg.demos`` without rewards."""
 
     def __init__(self, cfg: Config, out: str | Path, progress: bool = True) -> None:
-        if cfg.method == "rl":
-            raise ConfigError("config key 'method' is rl; use `patchail rl` (Trainer) for the true reward")
+        from patchail.agents import is_imitation, method_class
+
+        if not is_imitation(cfg.method):
+            raise ConfigError(f"config key 'method' is {cfg.method}; use `patchail rl` (Trainer) for the true reward")
+        method = method_class(cfg.method)
         path = resolve_demos_path(cfg)
         demos = load_demos(path, task=cfg.task)
         if cfg.episodes:
             if cfg.episodes > demos.num_episodes:
                 raise ImitationError(f"{path}: --episodes {cfg.episodes} but the file holds {demos.num_episodes}")
             demos = demos.select(cfg.episodes)
-        needs_actions = cfg.method == "bc" or cfg.bc_weight > 0
-        if needs_actions and not demos.has_actions:
+        if (method.needs_expert_actions or cfg.bc_weight > 0) and not demos.has_actions:
             raise ImitationError(f"{path}: method {cfg.method!r} with bc_weight {cfg.bc_weight} needs expert "
                                  "actions, and these demos hold observations only")
         self.demos = demos
@@ -52,24 +55,15 @@ class ImitationTrainer(Trainer):
             raise ImitationError(f"{path}: demo frames {self.expert.frame_shape} do not match the environment's "
                                  f"observations {self.env.observation_space.shape}")
 
-    def make_agent(self, obs_shape):
-        if self.cfg.method == "bc":
-            return BCAgent(obs_shape, self.action_dim, self.cfg)
-        assert self.cfg.method in AIL_METHODS
-        return ImitationAgent(obs_shape, self.action_dim, self.cfg)
-
     def stored_reward(self, reward: float) -> float:
         return 0.0
 
-    def update(self) -> None:
+    def sample_batch(self) -> ImitationBatch:
         cfg = self.cfg
-        if cfg.method == "bc":
-            expert = self.expert.sample(cfg.batch_size)
-            self._accumulate(self.agent.update(None, expert, self.c.step))
-            return
-        batch = self.replay.sample(cfg.batch_size, pairs=True)
-        expert = self.expert.sample(cfg.disc_batch_size, next_obs_1=True)
-        self._accumulate(self.agent.update(batch, expert, self.c.step))
+        if not self.agent.learns_online:  # offline (BC): expert transitions alone
+            return ImitationBatch(None, self.expert.sample(cfg.batch_size))
+        return ImitationBatch(self.replay.sample(cfg.batch_size, pairs=True),
+                              self.expert.sample(cfg.disc_batch_size, next_obs_1=True))
 
     def state_dict(self) -> dict[str, Any]:
         state = super().state_dict()

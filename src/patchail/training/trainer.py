@@ -15,6 +15,7 @@ Running the same configuration with the same directory again resumes from the ch
 from __future__ import annotations
 
 import json
+import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,19 +24,26 @@ from typing import Any
 import numpy as np
 import torch
 
-from patchail.agents import DrQV2Agent
-from patchail.config import Config, ConfigError, config_from_dict
-from patchail.data import ReplayBuffer
+from patchail.agents import make_agent
+from patchail.config import Config, ConfigError, config_from_dict, saved_defaults
+from patchail.data import ReplayBatch, ReplayBuffer
 from patchail.envs import make_env
+from patchail.errors import PatchailError
+from patchail.io import CSVLog, atomic_write_json
 from patchail.training.checkpoint import CHECKPOINT_NAME, load_checkpoint, save_checkpoint
-from patchail.training.logger import CSVLog
 
-#: Keys that may differ when resuming: training longer is allowed.
-RESUMABLE_CHANGES = ("frames", "stop_return", "max_minutes")
+#: Directory of a run's replay files (memory-mapped chunks of steps).
+REPLAY_DIR = "replay"
+#: Keys that may differ when resuming: training longer is allowed, and so is another thread count.
+RESUMABLE_CHANGES = ("frames", "stop_return", "max_minutes", "num_threads")
 
 
-class RunDirError(RuntimeError):
+class RunDirError(PatchailError, RuntimeError):
     """The output directory holds a run that this configuration cannot continue."""
+
+
+class DivergenceError(PatchailError, RuntimeError):
+    """Training produced a non-finite loss, action or weight; the last good checkpoint is kept."""
 
 
 @dataclass
@@ -51,10 +59,16 @@ class Counters:
     last_eval_frame: int = -1
 
 
+def next_due(frame: int, every: int) -> int:
+    """The one rule for "every N frames" (logs, evaluations, checkpoints): after an event at
+    ``frame``, the next one is due at the first multiple of ``every`` past it."""
+    return (frame // every + 1) * every
+
+
 def check_compatible(cfg: Config, old: dict[str, Any], where: str) -> None:
     """Raise :class:`RunDirError` if ``old`` (a config dict) differs from ``cfg`` beyond ``RESUMABLE_CHANGES``."""
     new_d = cfg.to_dict()
-    defaults = Config().to_dict()  # keys added to Config after the old run was written
+    defaults = saved_defaults()  # keys added to Config after the old run was written
     diff = sorted(k for k in new_d if new_d[k] != old.get(k, defaults[k]) and k not in RESUMABLE_CHANGES)
     if diff:
         pairs = ", ".join(f"{k}: {old.get(k)!r} -> {new_d[k]!r}" for k in diff)
@@ -74,25 +88,43 @@ def check_run_dir(cfg: Config, out: Path) -> None:
 
 
 def write_config(cfg: Config, out: Path) -> None:
-    from patchail.training.checkpoint import atomic_write_bytes
+    atomic_write_json(out / "config.json", cfg.to_dict(), sort_keys=True)
 
-    text = json.dumps(cfg.to_dict(), indent=2, sort_keys=True) + "\n"
-    atomic_write_bytes(out / "config.json", lambda fh: fh.write(text.encode()))
+
+def nonfinite_module(agent) -> str | None:
+    """Name of the first of ``agent.modules()`` with a non-finite parameter, or ``None``."""
+    for name, module in agent.modules().items():
+        if not all(torch.isfinite(p).all() for p in module.parameters()):
+            return name
+    return None
+
+
+def largest_weight(agent) -> tuple[str, float]:
+    """``(module name, largest |parameter|)`` over ``agent.modules()``: where weights blew up."""
+    sizes = {name: max(float(p.detach().abs().max()) for p in m.parameters()) for name, m in agent.modules().items()}
+    name = max(sizes, key=sizes.get)
+    return name, sizes[name]
 
 
 class Trainer:
-    """Owns the loop of one run. ``Trainer(cfg, out).run()`` trains (or resumes) to ``cfg.frames``."""
+    """Owns the loop of one run. ``Trainer(cfg, out).run()`` trains (or resumes) to ``cfg.frames``.
+
+    One agent step of :meth:`run` is :meth:`act`, :meth:`env_step` (into replay), :meth:`train_step`
+    (an update every ``update_every_steps``), then the periodic events (:meth:`log`,
+    :meth:`evaluate`, and at an episode's end :meth:`save`), each due by :func:`next_due`.
+    Subclasses change :meth:`make_agent`, :meth:`sample_batch` and :meth:`stored_reward`.
+    """
 
     def __init__(self, cfg: Config, out: str | Path, progress: bool = True) -> None:
-        self.cfg = cfg.validate()
+        self.cfg = cfg.validate().resolved()
         self.out = Path(out)
         self.progress = progress
         check_run_dir(self.cfg, self.out)
+        cfg = self.cfg
         if cfg.device.startswith("cuda") and not torch.cuda.is_available():
             raise ConfigError("config key 'device' is cuda but torch sees no CUDA device "
                               f"(torch {torch.__version__}); use --device cpu or a CUDA build of torch")
-        if cfg.num_threads > 0:
-            torch.set_num_threads(cfg.num_threads)
+        torch.set_num_threads(cfg.num_threads)
         env_kwargs = dict(action_repeat=cfg.action_repeat, frame_stack=cfg.frame_stack,
                           image_size=cfg.image_size, fast_render=cfg.fast_render, obs_type=cfg.obs_type)
         self.env = make_env(cfg.task, seed=cfg.seed, **env_kwargs)
@@ -102,9 +134,10 @@ class Trainer:
         self.agent = self.make_agent(obs_shape)
         stack = self.env.frame_stack
         frame_shape = (obs_shape[0] // stack, *obs_shape[1:])
+        # frames in memory-mapped files of the run directory: a checkpoint holds only counters
         self.replay = ReplayBuffer(cfg.replay_capacity, frame_shape, self.action_dim, frame_stack=stack,
                                    nstep=cfg.nstep, gamma=cfg.gamma, seed=cfg.seed + 1,
-                                   dtype=self.env.observation_space.dtype)
+                                   dtype=self.env.observation_space.dtype, storage=self.out / REPLAY_DIR)
         self.rng = np.random.default_rng(cfg.seed + 2)  # uniform exploration actions
         self.c = Counters()
         self.train_log = CSVLog(self.out / "train.csv")
@@ -113,14 +146,19 @@ class Trainer:
         self._purge_step: int | None = None  # on resume: drop TensorBoard events newer than the checkpoint
         self._metric_sums: dict[str, torch.Tensor] = {}
         self._metric_count = 0
+        self._kept_frame: int | None = None  # frame of the checkpoint on disk, for divergence messages
         write_config(self.cfg, self.out)  # only once everything was built from it
 
     def make_agent(self, obs_shape):
-        return DrQV2Agent(obs_shape, self.action_dim, self.cfg)
+        return make_agent(obs_shape, self.action_dim, self.cfg)
 
     def stored_reward(self, reward: float) -> float:
         """The reward written to replay (imitation stores 0: the true reward is only logged)."""
         return reward
+
+    def sample_batch(self) -> ReplayBatch:
+        """The input of one ``agent.update(batch, step)``."""
+        return self.replay.sample(self.cfg.batch_size)
 
     # ------------------------------------------------------------------ checkpoints
     @property
@@ -142,10 +180,27 @@ class Trainer:
         """Hook for subclasses: restore what their :meth:`state_dict` added."""
 
     def save(self) -> None:
+        """Write the checkpoint, never with non-finite weights (that raises :class:`DivergenceError`)."""
+        bad = nonfinite_module(self.agent)
+        if bad is not None:
+            self.diverged(f"the {bad} weights")
+        self.replay.flush()  # the steps the checkpoint counts are on disk before it is
         save_checkpoint(self.checkpoint_path, self.state_dict())
+        self.replay.committed()
+        self._kept_frame = self.c.frame
+
+    def diverged(self, what: str):
+        """Stop the run: ``what`` became non-finite. The checkpoint on disk stays as it was."""
+        if self._kept_frame is None:
+            kept = "no checkpoint was written"
+        else:
+            kept = f"kept the last good checkpoint {self.checkpoint_path} (frame {self._kept_frame})"
+        raise DivergenceError(f"training diverged at frame {self.c.frame}: {what} became non-finite; {kept}. "
+                              "Lower the learning rates (--set lr=..., disc_lr=...) and start a new --out")
 
     def try_resume(self) -> bool:
         if not self.checkpoint_path.exists():
+            self.replay.discard_files()  # replay files of a start that never reached a checkpoint
             return False
         # on the CPU: replay and RNG states are host data; modules copy to their device themselves
         state = load_checkpoint(self.checkpoint_path, map_location="cpu")
@@ -156,6 +211,7 @@ class Trainer:
         self.env.set_rng_state(state["env_rng"])
         self.load_extra_state(state)
         self.c = Counters(**state["counters"])
+        self._kept_frame = self.c.frame
         self.train_log.truncate_after(self.c.frame)
         self.eval_log.truncate_after(self.c.frame)
         self._purge_step = self.c.frame + 1
@@ -176,20 +232,39 @@ class Trainer:
             self._metric_sums[k] = self._metric_sums[k] + v if k in self._metric_sums else v
         self._metric_count += 1
 
-    def _log_train(self, fps: float, episode_return: float) -> None:
+    def log(self, fps: float, episode_return: float) -> None:
+        """Write one ``train.csv`` row of the metrics averaged since the last one; a non-finite
+        loss stops the run (:meth:`diverged`)."""
         row: dict[str, Any] = {"frame": self.c.frame, "step": self.c.step, "episode": self.c.episode,
                                "fps": fps, "elapsed_s": self.c.elapsed, "episode_return": episode_return}
         row.update({k.split("/", 1)[-1]: float("nan") for k in self.agent.metric_keys})
-        for k, v in self._metric_sums.items():  # the one host sync per log interval
-            row[k.split("/", 1)[-1]] = float(v) / max(self._metric_count, 1)
-            self.tb.add_scalar(k, row[k.split("/", 1)[-1]], self.c.frame)
+        means = {k: float(v) / max(self._metric_count, 1) for k, v in self._metric_sums.items()}  # the one host sync
+        bad = [k for k, v in means.items() if not math.isfinite(v)]
+        if bad:
+            self.diverged(", ".join(bad))
+        for k, v in means.items():
+            row[k.split("/", 1)[-1]] = v
+            self.tb.add_scalar(k, v, self.c.frame)
         self.tb.add_scalar("train/fps", fps, self.c.frame)
         if episode_return == episode_return:
             self.tb.add_scalar("train/episode_return", episode_return, self.c.frame)
         self._metric_sums, self._metric_count = {}, 0
         self.train_log.write(row)
 
-    # ------------------------------------------------------------------ evaluation
+    # ------------------------------------------------------------------ acting and evaluation
+    def act(self, obs: np.ndarray, eval_mode: bool) -> np.ndarray:
+        """The agent's action (uniform random during exploration); a non-finite one stops the run."""
+        if not eval_mode and self.c.step < self.cfg.exploration_steps:
+            return self.rng.uniform(-1.0, 1.0, self.action_dim).astype(np.float32)
+        action = self.agent.act(obs, self.c.step, eval_mode=eval_mode)
+        if not np.isfinite(action).all():
+            bad = nonfinite_module(self.agent)
+            if bad is None:  # finite weights so large that the forward pass overflowed
+                name, size = largest_weight(self.agent)
+                self.diverged(f"the action (the {name} weights reached {size:.1e})")
+            self.diverged(f"the {bad} weights")
+        return action
+
     def evaluate(self) -> dict[str, float]:
         """Mean true return of ``eval_episodes`` deterministic episodes (seeded by the eval index)."""
         returns = []
@@ -199,8 +274,7 @@ class Trainer:
             obs, _ = self.eval_env.reset(seed=seed)
             total, done = 0.0, False
             while not done:
-                action = self.agent.act(obs, self.c.step, eval_mode=True)
-                obs, reward, terminated, truncated, _ = self.eval_env.step(action)
+                obs, reward, terminated, truncated, _ = self.eval_env.step(self.act(obs, eval_mode=True))
                 total += reward
                 done = terminated or truncated
             returns.append(total)
@@ -210,12 +284,15 @@ class Trainer:
         self.eval_log.write(result)
         self.tb.add_scalar("eval/return", result["return"], self.c.frame)
         self.c.last_eval_return, self.c.last_eval_frame = result["return"], self.c.frame
+        self.c.next_eval = next_due(self.c.frame, self.cfg.eval_every_frames)
         return result
 
     # ------------------------------------------------------------------ the loop
-    def update(self) -> None:
-        batch = self.replay.sample(self.cfg.batch_size)
-        self._accumulate(self.agent.update(batch, self.c.step))
+    def train_step(self) -> None:
+        """One update, once exploration is over and every ``update_every_steps`` agent steps."""
+        cfg = self.cfg
+        if self.c.step >= cfg.exploration_steps and self.c.step % cfg.update_every_steps == 0:
+            self._accumulate(self.agent.update(self.sample_batch(), self.c.step))
 
     def reached_stop_return(self) -> bool:
         """True once the last evaluation reached ``cfg.stop_return`` (experts stop there)."""
@@ -225,71 +302,24 @@ class Trainer:
         """True once the run's wall time over all its sessions reached ``cfg.max_minutes``."""
         return self.cfg.max_minutes > 0 and self.c.elapsed >= 60.0 * self.cfg.max_minutes
 
-    def run(self) -> dict[str, Any]:
-        cfg = self.cfg
-        resumed = self.try_resume()
-        bar = None
-        if self.progress:
-            from tqdm import tqdm
+    def done(self) -> bool:
+        return self.c.frame >= self.cfg.frames or self.reached_stop_return() or self.out_of_time()
 
-            bar = tqdm(total=cfg.frames, initial=min(self.c.frame, cfg.frames), unit="frame",
-                       dynamic_ncols=True, mininterval=1.0, desc=f"{cfg.task} seed {cfg.seed}")
-            if resumed:
-                bar.write(f"resumed from {self.checkpoint_path} at frame {self.c.frame}")
-        session_start = time.perf_counter()
-        elapsed_base, session_frame = self.c.elapsed, self.c.frame
-        log_t, log_frame = session_start, self.c.frame
-        episode_return, last_return = 0.0, float("nan")
-        obs = None
+    def run(self) -> dict[str, Any]:
+        """Train (or resume) until :meth:`done`; returns a summary of the run."""
+        resumed = self.try_resume()
+        bar = self._progress_bar(resumed)
+        self._session = _Session(time.perf_counter(), self.c.elapsed, self.c.frame)
         try:
             if self.c.frame == 0 and self.c.next_eval == 0:
                 self.evaluate()
-                self.c.next_eval = cfg.eval_every_frames
-            every = cfg.eval_every_frames
-            while self.c.frame < cfg.frames and not self.reached_stop_return() and not self.out_of_time():
-                if obs is None:
-                    obs, _ = self.env.reset()
-                    self.replay.add_first(obs)
-                    episode_return = 0.0
-                if self.c.step < cfg.exploration_steps:
-                    action = self.rng.uniform(-1.0, 1.0, self.action_dim).astype(np.float32)
-                else:
-                    action = self.agent.act(obs, self.c.step, eval_mode=False)
-                obs, reward, terminated, truncated, info = self.env.step(action)
-                self.replay.add(action, self.stored_reward(reward), obs, terminated)
-                episode_return += reward
-                self.c.step += 1
-                self.c.frame += info["frames"]
-                if self.c.step >= cfg.exploration_steps and self.c.step % cfg.update_every_steps == 0:
-                    self.update()
-                now = time.perf_counter()
-                self.c.elapsed = elapsed_base + now - session_start
-                if self.c.frame >= self.c.next_log:
-                    fps = (self.c.frame - log_frame) / max(now - log_t, 1e-9)
-                    self._log_train(fps, last_return)
-                    log_t, log_frame = now, self.c.frame
-                    self.c.next_log += cfg.log_every_frames
-                if self.c.frame >= self.c.next_eval or self.c.frame >= cfg.frames:
-                    self.evaluate()  # before any checkpoint at this frame, so a resume never repeats it
-                    self.c.next_eval = (self.c.frame // every + 1) * every
+            while not self.done():
+                frames = self.agent_step()
                 if bar is not None:
-                    bar.update(info["frames"])
+                    bar.update(frames)
                     if self.c.step % 50 == 0:
                         bar.set_postfix(eval_return=f"{self.c.last_eval_return:.1f}", refresh=False)
-                if terminated or truncated:
-                    self.c.episode += 1
-                    last_return = episode_return
-                    obs = None
-                    if self.c.frame >= self.c.next_checkpoint or self.c.frame >= cfg.frames:
-                        self.c.next_checkpoint = self.c.frame + cfg.checkpoint_every_frames
-                        self.save()
-            timed_out = self.c.frame > session_frame and self.out_of_time()
-            if timed_out and self.c.last_eval_frame != self.c.frame:
-                self.evaluate()  # the wall-time budget ended between evaluations: measure where it stopped
-            # the loop ended mid-episode (a budget or the stop return), or an episode end's evaluation reached
-            # the stop return between checkpoints: keep that state. A rerun of an ended run writes nothing.
-            if obs is not None or timed_out or (self.c.frame > session_frame and self.reached_stop_return()):
-                self.save()
+            self.end_session()
         finally:
             if bar is not None:
                 bar.close()
@@ -299,8 +329,78 @@ class Trainer:
                 "replay_steps": self.replay.num_steps, "eval_return": self.c.last_eval_return,
                 "elapsed_s": self.c.elapsed, "timed_out": self.out_of_time()}
 
+    def agent_step(self) -> int:
+        """One agent step with its updates and due events; returns the frames it took."""
+        cfg, s = self.cfg, self._session
+        if s.obs is None:
+            s.obs, _ = self.env.reset()
+            self.replay.add_first(s.obs)
+            s.episode_return = 0.0
+        action = self.act(s.obs, eval_mode=False)
+        s.obs, reward, terminated, truncated, info = self.env.step(action)
+        self.replay.add(action, self.stored_reward(reward), s.obs, terminated)
+        s.episode_return += reward
+        self.c.step += 1
+        self.c.frame += info["frames"]
+        self.train_step()
+        now = time.perf_counter()
+        self.c.elapsed = s.elapsed_base + now - s.start
+        if self.c.frame >= self.c.next_log:
+            self.log((self.c.frame - s.log_frame) / max(now - s.log_t, 1e-9), s.last_return)
+            s.log_t, s.log_frame = now, self.c.frame
+            self.c.next_log = next_due(self.c.frame, cfg.log_every_frames)
+        if self.c.frame >= self.c.next_eval or self.c.frame >= cfg.frames:
+            self.evaluate()  # before any checkpoint at this frame, so a resume never repeats it
+        if terminated or truncated:
+            self.c.episode += 1
+            s.last_return, s.obs = s.episode_return, None
+            if self.c.frame >= self.c.next_checkpoint or self.c.frame >= cfg.frames:
+                self.c.next_checkpoint = next_due(self.c.frame, cfg.checkpoint_every_frames)
+                self.save()
+        return info["frames"]
+
+    def end_session(self) -> None:
+        """After the loop: measure where a wall-time budget stopped it, and keep a state that
+        lies between checkpoints. A rerun of an ended run writes nothing."""
+        s = self._session
+        timed_out = self.c.frame > s.start_frame and self.out_of_time()
+        if timed_out and self.c.last_eval_frame != self.c.frame:
+            self.evaluate()
+        # the loop ended mid-episode (a budget or the stop return), or an episode end's evaluation
+        # reached the stop return between checkpoints
+        if s.obs is not None or timed_out or (self.c.frame > s.start_frame and self.reached_stop_return()):
+            self.save()
+
+    def _progress_bar(self, resumed: bool):
+        if not self.progress:
+            return None
+        from tqdm import tqdm
+
+        bar = tqdm(total=self.cfg.frames, initial=min(self.c.frame, self.cfg.frames), unit="frame",
+                   dynamic_ncols=True, mininterval=1.0, desc=f"{self.cfg.task} seed {self.cfg.seed}")
+        if resumed:
+            bar.write(f"resumed from {self.checkpoint_path} at frame {self.c.frame}")
+        return bar
+
     def close(self) -> None:
         self.env.close()
         self.eval_env.close()
         if self._tb is not None:
             self._tb.close()
+
+
+@dataclass
+class _Session:
+    """What one session of :meth:`Trainer.run` tracks between agent steps (not checkpointed)."""
+
+    start: float  # perf_counter at the session's start
+    elapsed_base: float  # the run's wall seconds before this session
+    start_frame: int
+    log_t: float = 0.0
+    log_frame: int = 0
+    obs: np.ndarray | None = None
+    episode_return: float = 0.0
+    last_return: float = float("nan")
+
+    def __post_init__(self) -> None:
+        self.log_t, self.log_frame = self.start, self.start_frame

@@ -1,0 +1,28 @@
+"""Base learners: the RL algorithms an imitation method trains with its rewards.
+
+The second axis of the imitation core, independent of the method: any method of
+:mod:`patchail.agents.registry` composes with any learner here. A learner provides
+``act(obs, step, eval_mode)``, ``update(batch, step)`` on true rewards,
+``update_on_rewards(batch, reward, step, actor_extra)`` on a method's rewards,
+``bc_loss(obs, action, train_encoder)``, ``policy_parameters()``, ``modules()``, ``encoder``,
+``augment``, ``autocast``, ``generator``, ``train(mode)`` and ``state_dict``/``load_state_dict``
+(see :class:`~patchail.agents.drqv2.DrQV2Agent`, the reference).
+"""
+
+from __future__ import annotations
+
+from patchail.agents.drqv2 import DrQV2Agent
+from patchail.config import Config
+
+#: Learners by name.
+LEARNERS = {"drqv2": DrQV2Agent}
+
+
+def learner_name(cfg: Config) -> str:
+    """The base learner of a run: DrQ-v2 for the continuous-control tasks (the only domain so far)."""
+    return "drqv2"
+
+
+def make_learner(obs_shape: tuple[int, ...], action_dim: int, cfg: Config, with_critic: bool = True) -> DrQV2Agent:
+    """The run's base learner; ``with_critic=False`` builds only what acting and BC need."""
+    return LEARNERS[learner_name(cfg)](obs_shape, action_dim, cfg, with_critic=with_critic)

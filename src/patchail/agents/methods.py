@@ -1,0 +1,221 @@
+"""The imitation methods of the paper, each a small subclass of the imitation core.
+
+A method says which discriminator it builds and how a judged pair becomes a reward; the steps
+they share (discriminator step and penalty, relabelling, learner step) live once in
+:class:`~patchail.agents.imitation.ImitationAgent`. Register a new class in
+:mod:`patchail.agents.registry`.
+"""
+
+from __future__ import annotations
+
+import copy
+
+import torch
+
+from patchail.agents.drqv2 import adam
+from patchail.agents.imitation import ImitationAgent
+from patchail.data.batches import ImitationBatch
+from patchail.rewards import (EncoderDiscriminator, LatentDiscriminator, PatchDiscriminator, aggregate_patch_rewards,
+                              patch_similarity, patchail_b_reward, patchail_w_reward, reward_from_logits)
+
+#: Every imitation method, cpu preset (docs/presets.md): a discriminator step with its gradient
+#: penalty plus the relabelling of every one-step pair cost several DrQ-v2 updates, so the cpu
+#: preset updates every 2 agent steps, as the paper does.
+_CPU_UPDATE_EVERY = {"cpu": {"update_every_steps": 2}}
+
+
+class AdversarialImitation(ImitationAgent):
+    """The discriminator-based methods (every method but BC). On the cpu preset the imitation
+    reward pays little before the pole is up, so they get twice the frames and their exploration
+    noise decays over the whole run (25 000 agent steps = 200 000 frames at repeat 8)."""
+
+    preset_defaults = {"cpu": {**_CPU_UPDATE_EVERY["cpu"], "frames": 200_000,
+                               "std_schedule": "linear(1.0,0.1,25000)"}}
+
+
+# ---------------------------------------------------------------------- patch methods
+class PatchAIL(AdversarialImitation):
+    """PatchAIL: a patch discriminator; the reward aggregates the patch rewards (Eq. 5)."""
+
+    name = "patchail"
+    summary = "patch discriminator, aggregated patch rewards (Eq. 5)"
+    has_patches = True
+    # cpu: the patch discriminator judges the pose in the newest frame only (docs/imitation.md,
+    # "the pose discriminator"; docs/results.md says why)
+    preset_defaults = {"cpu": {"disc_pair": False, "disc_frames": 1}}
+
+    def build_discriminator(self) -> torch.nn.Module:
+        n_obs = 2 if self.cfg.disc_pair else 1
+        w = self.cfg.disc_width
+        return PatchDiscriminator(n_obs * self.disc_channels, self.cfg.disc_kernel_size, channels=(w, 2 * w, 4 * w))
+
+    def aggregated(self, logits: torch.Tensor) -> torch.Tensor:
+        """``reward_scale * Aggr(h(D))`` of patch logits ``(N, P, P)`` -> ``(N,)`` (Eq. 5)."""
+        h = reward_from_logits(logits, self.cfg.reward_kind)
+        return self.cfg.reward_scale * aggregate_patch_rewards(h, self.cfg.aggregation)
+
+    def pair_reward(self, logits, expert_logits):
+        reward = self.aggregated(logits)
+        return reward, torch.ones_like(reward)
+
+
+class PatchAILW(PatchAIL):
+    """PatchAIL-W: the aggregated reward weighted by the similarity to the expert (Eq. 9)."""
+
+    name = "patchail-w"
+    summary = "PatchAIL with the reward weighted by the similarity to the expert (Eq. 9)"
+    uses_similarity = True
+    defaults = {"sim_lambda": 1.3}
+    preset_defaults = {"paper": {"replay_capacity": 1_000_000}}  # the paper's table
+
+    def pair_reward(self, logits, expert_logits):
+        sim = patch_similarity(logits, expert_logits, self.cfg.similarity)
+        return patchail_w_reward(sim, self.aggregated(logits), self.cfg.sim_lambda), sim
+
+
+class PatchAILB(PatchAIL):
+    """PatchAIL-B: the aggregated reward plus a similarity bonus (Eq. 10). Its reward scale (0.5 in
+    the paper's table) multiplies the discriminator term alone, as the authors' code reads it:
+    ``lambda * Sim + reward_scale * Aggr(h(D))``."""
+
+    name = "patchail-b"
+    summary = "PatchAIL with a similarity bonus added to the reward (Eq. 10)"
+    uses_similarity = True
+    defaults = {"sim_lambda": 0.5, "reward_scale": 0.5}
+    preset_defaults = {"paper": {"replay_capacity": 1_000_000}}  # the paper's table
+
+    def pair_reward(self, logits, expert_logits):
+        sim = patch_similarity(logits, expert_logits, self.cfg.similarity)
+        return patchail_b_reward(sim, self.aggregated(logits), self.cfg.sim_lambda), sim
+
+
+# ---------------------------------------------------------------------- encoder-based baselines
+class EncoderAIL(AdversarialImitation):
+    """The encoder-based baselines: one logit per sample from an encoder's features,
+    ``head(cat(encoder(s), encoder(s')))`` (``head(encoder(s'))`` without pairs)."""
+
+    judges_features = True
+
+    def latent_parts(self) -> tuple[torch.nn.Module, torch.nn.Module]:
+        """``(encoder, head)`` of the discriminator's logit."""
+        raise NotImplementedError
+
+    def pair_reward(self, logits, expert_logits):
+        reward = self.cfg.reward_scale * reward_from_logits(logits, self.cfg.reward_kind)
+        return reward, torch.ones_like(reward)
+
+    def sequence_logits(self, obs_seq: torch.Tensor) -> torch.Tensor:
+        # encode each of the n + 1 observations once instead of twice: the pairs share them
+        b, n1 = obs_seq.shape[:2]
+        encoder, head = self.latent_parts()
+        with self.learner.autocast():
+            h = encoder(obs_seq.reshape(b * n1, *obs_seq.shape[2:])).view(b, n1, -1)
+            x = torch.cat([h[:, :-1], h[:, 1:]], -1) if self.cfg.disc_pair else h[:, 1:]
+            return head(x.reshape(b * (n1 - 1), -1).float()).float()
+
+
+class SharedEncoderAIL(EncoderAIL):
+    """Shared-encoder AIL: a latent discriminator on the critic encoder's (detached) features,
+    read through a periodically refreshed copy, the paper's "target feature processor"."""
+
+    name = "shared-enc"
+    summary = "scalar discriminator on the critic encoder's features"
+
+    def __init__(self, obs_shape, action_dim, cfg) -> None:
+        super().__init__(obs_shape, action_dim, cfg)
+        self.feature_encoder = None
+        if cfg.feature_target_every_steps > 0:
+            self.feature_encoder = copy.deepcopy(self.learner.encoder).requires_grad_(False)
+        self._feature_copies = 0
+
+    def build_discriminator(self) -> torch.nn.Module:
+        cfg = self.cfg
+        return LatentDiscriminator(self.learner.encoder.repr_dim, cfg.disc_hidden_dim, cfg.feature_dim, cfg.disc_pair)
+
+    def latent_parts(self):
+        return (self.feature_encoder or self.learner.encoder), self.disc
+
+    def disc_input(self, pixels: torch.Tensor) -> torch.Tensor:
+        encoder = self.latent_parts()[0]
+        n = 2 if self.cfg.disc_pair else 1
+        b, c = pixels.shape[0], pixels.shape[1] // n
+        with torch.no_grad(), self.learner.autocast():  # detached: the discriminator never trains the encoder
+            h = encoder(pixels.reshape(b * n, c, *pixels.shape[2:]))
+        return h.float().view(b, -1)
+
+    def before_update(self, step: int) -> None:
+        self.refresh_features(step)
+
+    def refresh_features(self, step: int) -> None:
+        """Copy the critic encoder into the feature processor every ``feature_target_every_steps``
+        agent steps."""
+        if self.feature_encoder is None:
+            return
+        due = step // self.cfg.feature_target_every_steps
+        if due > self._feature_copies:
+            self.feature_encoder.load_state_dict(self.learner.encoder.state_dict())
+            self._feature_copies = due
+
+    def state_dict(self) -> dict:
+        state = super().state_dict()
+        state["feature_copies"] = self._feature_copies
+        if self.feature_encoder is not None:
+            state["feature_encoder"] = self.feature_encoder.state_dict()
+        return state
+
+    def load_state_dict(self, state: dict) -> None:
+        super().load_state_dict(state)
+        self._feature_copies = int(state["feature_copies"])
+        if self.feature_encoder is not None:
+            self.feature_encoder.load_state_dict(state["feature_encoder"])
+
+
+class IndependentEncoderAIL(EncoderAIL):
+    """Independent-encoder AIL: the discriminator has a conv encoder of its own."""
+
+    name = "indep-enc"
+    summary = "scalar discriminator with its own conv encoder"
+
+    def build_discriminator(self) -> torch.nn.Module:
+        cfg = self.cfg
+        return EncoderDiscriminator(self.obs_shape[0], self.obs_shape[1], cfg.disc_hidden_dim, cfg.feature_dim,
+                                    cfg.encoder_channels, cfg.disc_pair)
+
+    def latent_parts(self):
+        return self.disc.encoder, self.disc.latent
+
+
+# ---------------------------------------------------------------------- behaviour cloning
+class BehaviourCloning(ImitationAgent):
+    """BC from pixels: the learner's encoder and actor regress the expert's actions, offline.
+
+    Builds no critic and no discriminator; its update uses only expert data.
+    """
+
+    name = "bc"
+    summary = "behaviour cloning on the demonstrations' actions (offline)"
+    has_discriminator = False
+    learns_online = False
+    needs_expert_actions = True
+    preset_defaults = _CPU_UPDATE_EVERY
+    metric_keys = ("train/bc_loss",)
+
+    def __init__(self, obs_shape, action_dim, cfg) -> None:
+        super().__init__(obs_shape, action_dim, cfg)
+        self.metric_keys = type(self).metric_keys  # no critic or actor step: their metrics never appear
+        self.bc_opt = adam(self.learner.policy_parameters(), cfg.lr)
+
+    def update(self, batch: ImitationBatch, step: int) -> dict[str, torch.Tensor]:
+        expert = batch.expert.to(self.device)
+        loss = self.learner.bc_loss(expert.obs, expert.action, train_encoder=True)
+        self.bc_opt.zero_grad(set_to_none=True)
+        loss.backward()
+        self.bc_opt.step()
+        return {"train/bc_loss": loss.detach()}
+
+    def state_dict(self) -> dict:
+        return {**super().state_dict(), "bc_opt": self.bc_opt.state_dict()}
+
+    def load_state_dict(self, state: dict) -> None:
+        super().load_state_dict(state)
+        self.bc_opt.load_state_dict(state["bc_opt"])

@@ -1,0 +1,87 @@
+"""What the machine runs fast, read from the hardware, and the ``auto`` config values it decides.
+
+bf16 autocast pays only where the hardware has bf16 matrix units: a CUDA GPU with bf16 support,
+or a CPU with AMX-BF16 or AVX512-BF16. Elsewhere (most laptops, AMD and older Xeons) bf16 runs
+through slow emulation, so ``precision: auto`` picks fp32 there.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+#: CPU flags (as in /proc/cpuinfo) of native bf16 matrix instructions.
+BF16_CPU_FLAGS = ("amx_bf16", "avx512_bf16")
+
+
+@dataclass(frozen=True)
+class CPUInfo:
+    model: str
+    flags: frozenset[str]
+
+    @property
+    def fast_bf16(self) -> bool:
+        return any(f in self.flags for f in BF16_CPU_FLAGS)
+
+    def describe(self) -> str:
+        """``model (AVX-512 yes, AMX-BF16 no, AVX512-BF16 no)``: what every benchmark names."""
+        have = lambda flag: "yes" if flag in self.flags else "no"  # noqa: E731
+        return (f"{self.model} (AVX-512 {have('avx512f')}, AMX-BF16 {have('amx_bf16')}, "
+                f"AVX512-BF16 {have('avx512_bf16')})")
+
+
+def cpu_info(cpuinfo: str | Path = "/proc/cpuinfo") -> CPUInfo:
+    """Model name and flags of the first CPU; empty flags where ``/proc/cpuinfo`` is missing."""
+    model, flags = "unknown CPU", frozenset()
+    try:
+        text = Path(cpuinfo).read_text()
+    except OSError:
+        import platform
+
+        return CPUInfo(platform.processor() or platform.machine() or model, flags)
+    for line in text.splitlines():
+        key, _, value = line.partition(":")
+        key = key.strip()
+        if key == "model name" and model == "unknown CPU":
+            model = value.strip()
+        elif key == "flags" and not flags:
+            flags = frozenset(value.split())
+    return CPUInfo(model, flags)
+
+
+def cuda_available() -> bool:
+    import torch
+
+    return torch.cuda.is_available()
+
+
+def resolve_device(device: str) -> str:
+    """``auto`` -> ``cuda`` when torch sees a GPU, else ``cpu``; anything else unchanged."""
+    if device != "auto":
+        return device
+    return "cuda" if cuda_available() else "cpu"
+
+
+def resolve_precision(precision: str, device: str, cpu: CPUInfo | None = None) -> str:
+    """``auto`` -> ``bf16`` where ``device`` runs it natively (see the module doc), else ``fp32``."""
+    if precision != "auto":
+        return precision
+    if device.startswith("cuda"):
+        import torch
+
+        return "bf16" if torch.cuda.is_available() and torch.cuda.is_bf16_supported() else "fp32"
+    return "bf16" if (cpu or cpu_info()).fast_bf16 else "fp32"
+
+
+def resolve_threads(num_threads: int) -> int:
+    """``0`` -> ``OMP_NUM_THREADS`` where set (a sweep gives each run its share that way), else every
+    core this process may use; anything else unchanged."""
+    if num_threads > 0:
+        return num_threads
+    if os.environ.get("OMP_NUM_THREADS", "").isdigit() and int(os.environ["OMP_NUM_THREADS"]) > 0:
+        return int(os.environ["OMP_NUM_THREADS"])
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1

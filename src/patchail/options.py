@@ -1,0 +1,37 @@
+"""The closed option lists of a run, as ``Literal`` types: the one source of each list.
+
+:class:`patchail.config.Config` annotates its fields with these types; its validation, the
+command line's ``choices``, the sweep grids and the functions that take an option
+(``aggregate_patch_rewards``, ``disc_augment``, ...) all read the values from here through
+:func:`choices`. Imports only the standard library.
+"""
+
+from __future__ import annotations
+
+from typing import Literal, get_args
+
+#: Reward transform ``h`` of a logit (Eq. 5 and the appendix's ablation).
+RewardKind = Literal["airl", "gail", "logd"]
+#: How the patch rewards of one sample become a scalar (Eq. 5's ``Aggr``).
+Aggregation = Literal["mean", "max", "min", "median"]
+#: PatchAIL-W/-B similarity: Eq. 7 (mean of the expert patch distributions) or Eq. 6 (nearest).
+SimilarityMode = Literal["mean", "nearest"]
+#: Augmentation of the discriminator's input (the appendix's ablation).
+DiscAugmentation = Literal["shift", "cutout", "crop_resize", "randaugment", "none"]
+#: Precision of the network forwards; ``auto``: bf16 where the hardware runs it natively
+#: (:func:`patchail.hardware.resolve_precision`), else fp32.
+Precision = Literal["auto", "fp32", "bf16"]
+#: Gradient penalty (Gulrajani et al.): ``(||g|| - 1)^2``, or ``max(0, ||g|| - 1)^2``.
+GPForm = Literal["two-sided", "one-sided"]
+#: Whose input gradient the penalty takes: the sum, or the mean, of a sample's patch logits.
+GPOutput = Literal["sum", "mean"]
+#: What the environment returns.
+ObsType = Literal["pixels", "states"]
+
+
+def choices(literal) -> tuple[str, ...]:
+    """The values of a ``Literal`` type, in declaration order."""
+    values = get_args(literal)
+    if not values:
+        raise TypeError(f"{literal!r} is not a Literal type")
+    return values

@@ -1,0 +1,135 @@
+"""``auto`` values decided by the hardware, the default preset, and GPU sweeps that pack runs."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import patchail.hardware as hw
+from patchail.cli import default_preset, run_header
+from patchail.config import make_config
+from patchail.experiments.sweep import SweepError, default_workers, plan_lines, plan_sweep, resources, run_sweep
+
+PATCHAIL = [sys.executable, "-m", "patchail.cli"]
+
+
+def cpuinfo(tmp_path, flags):
+    path = tmp_path / "cpuinfo"
+    path.write_text(f"processor\t: 0\nmodel name\t: Test CPU @ 2.00GHz\nflags\t\t: fpu sse2 {flags}\n\n"
+                    "processor\t: 1\nmodel name\t: other\nflags\t\t: nothing\n")
+    return hw.cpu_info(path)
+
+
+@pytest.mark.parametrize("flags,precision", [("avx512f", "fp32"), ("avx512f amx_bf16 amx_tile", "bf16"),
+                                             ("avx512f avx512_bf16", "bf16"), ("", "fp32")])
+def test_auto_precision_follows_the_cpu_flags(tmp_path, flags, precision):
+    cpu = cpuinfo(tmp_path, flags)
+    assert cpu.model == "Test CPU @ 2.00GHz" and ("avx512f" in cpu.flags) == ("avx512f" in flags)
+    assert hw.resolve_precision("auto", "cpu", cpu) == precision
+    assert hw.resolve_precision("fp32", "cpu", cpu) == "fp32"  # an explicit value always wins
+    assert hw.resolve_precision("bf16", "cpu", cpu) == "bf16"
+
+
+def test_cpu_description_names_the_flags_benchmarks_need(tmp_path):
+    assert cpuinfo(tmp_path, "avx512f amx_bf16").describe() == \
+        "Test CPU @ 2.00GHz (AVX-512 yes, AMX-BF16 yes, AVX512-BF16 no)"
+
+
+def test_auto_device_and_threads(monkeypatch):
+    monkeypatch.setattr(hw, "cuda_available", lambda: False)
+    assert hw.resolve_device("auto") == "cpu" and hw.resolve_device("cuda:1") == "cuda:1"
+    monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
+    cfg = make_config("cpu").resolved()
+    assert cfg.device == "cpu" and cfg.precision in ("fp32", "bf16") and cfg.num_threads == len(os.sched_getaffinity(0))
+    assert make_config("cpu", num_threads=1).resolved().num_threads == 1
+    monkeypatch.setenv("OMP_NUM_THREADS", "3")  # a sweep's share of the cores
+    assert make_config("cpu").resolved().num_threads == 3
+    monkeypatch.setattr(hw, "cuda_available", lambda: True)
+    assert hw.resolve_device("auto") == "cuda"
+
+
+def test_default_preset_follows_cuda(monkeypatch):
+    assert (make_config("cpu").precision, make_config("paper").precision) == ("auto", "auto")
+    monkeypatch.setattr(hw, "cuda_available", lambda: True)
+    assert default_preset() == "paper"
+    monkeypatch.setattr(hw, "cuda_available", lambda: False)
+    assert default_preset() == "cpu"
+    lines = run_header("cpu", make_config("cpu").resolved())
+    assert lines[0].startswith("patchail: preset cpu, device cpu, precision ") and "AVX-512" in lines[0]
+    assert "changes the method" in lines[1] and "docs/presets.md" in lines[1]
+    assert len(run_header("paper", make_config("paper").resolved())) == 1
+
+
+def test_a_run_stores_and_shows_its_resolved_values(tmp_path):
+    out = tmp_path / "run"
+    proc = subprocess.run(PATCHAIL + ["rl", "--task", "cartpole_swingup", "--frames", "8", "--out", str(out),
+                                      "--no-progress", "--set", "eval_episodes=1"],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    cfg = json.loads((out / "config.json").read_text())
+    expected = hw.resolve_precision("auto", "cpu")
+    assert (cfg["device"], cfg["precision"]) == ("cpu", expected) and cfg["num_threads"] >= 1
+    first, second = proc.stdout.splitlines()[:2]  # no GPU here: the default preset is cpu
+    assert first.startswith(f"patchail: preset cpu, device cpu, precision {expected}, {cfg['num_threads']} threads")
+    assert "changes the method" in second
+    again = subprocess.run(PATCHAIL + ["rl", "--task", "cartpole_swingup", "--frames", "8", "--out",
+                                       str(tmp_path / "fp32"), "--no-progress", "--set", "eval_episodes=1",
+                                       "--precision", "fp32"], capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stderr
+    assert json.loads((tmp_path / "fp32" / "config.json").read_text())["precision"] == "fp32"
+
+
+# ---------------------------------------------------------------------- sweeps on GPUs
+def test_resources_for_cpu_cuda_and_packed_runs(monkeypatch):
+    monkeypatch.setattr(hw, "cuda_available", lambda: False)
+    cpu = plan_sweep(["cartpole_swingup"], ["patchail"], [1], preset="cpu")[0]
+    assert resources(cpu) == {"num_cpus": 2, "num_gpus": 0}
+    smoke = plan_sweep(["cartpole_swingup"], ["rl"], [1], preset="smoke")[0]
+    assert resources(smoke) == {"num_cpus": 1, "num_gpus": 0}
+    # --set device=cuda and --device cuda reach the resources (not only the preset's device)
+    by_set = plan_sweep(["cartpole_swingup"], ["patchail"], [1], preset="cpu", sets={"device": "cuda"})[0]
+    by_flag = plan_sweep(["cartpole_swingup"], ["patchail"], [1], preset="cpu", device="cuda")[0]
+    assert resources(by_set) == resources(by_flag) == {"num_cpus": 4, "num_gpus": 1.0}
+    assert resources(by_flag, runs_per_gpu=4) == {"num_cpus": 1, "num_gpus": 0.25}
+    assert "device=cuda" in by_flag.command(Path("x"))  # the run's own config gets it too
+    assert by_flag.name == cpu.name  # where a run executes does not name its directory
+    monkeypatch.setattr(hw, "cuda_available", lambda: True)  # auto: the GPU a machine has
+    assert resources(cpu, runs_per_gpu=2)["num_gpus"] == 0.5
+    with pytest.raises(SweepError, match="--runs-per-gpu must be >= 1, got 0"):
+        resources(cpu, runs_per_gpu=0)
+
+
+def test_local_backend_packs_k_workers_per_gpu():
+    assert default_workers(runs_per_gpu=2, gpus=2)[0] == 4
+    assert default_workers(runs_per_gpu=2, gpus=2)[2] == ["0", "0", "1", "1"]
+    workers, threads, slots = default_workers(gpus=0)
+    assert slots == [None] * workers and threads >= 1
+
+
+def test_dry_run_plans_and_starts_nothing(tmp_path):
+    out = tmp_path / "results"
+    proc = subprocess.run(PATCHAIL + ["sweep", "--tasks", "cartpole_swingup", "--methods", "patchail", "rl",
+                                      "--seeds", "1-2", "--out", str(out), "--dry-run", "--runs-per-gpu", "2",
+                                      "--device", "cuda"], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    rows = [json.loads(line) for line in proc.stdout.splitlines()]
+    assert [(r["method"], r["seed"]) for r in rows] == [("patchail", 1), ("patchail", 2), ("rl", 1), ("rl", 2)]
+    assert all(set(r) == {"task", "method", "seed", "preset", "out", "resources"} for r in rows)
+    assert rows[0]["resources"] == {"num_cpus": 2, "num_gpus": 0.5}
+    assert rows[0]["out"] == str(out / "cartpole_swingup" / "patchail" / "seed1")
+    assert not out.exists()
+    assert plan_lines([], out) == []
+
+
+@pytest.mark.parametrize("args,message", [(["--runs-per-gpu", "0"], "--runs-per-gpu must be >= 1, got 0"),
+                                          (["--device", "cuda"], "ask for a CUDA device but torch sees none")])
+def test_bad_sweep_resources_are_one_line(tmp_path, args, message):
+    proc = subprocess.run(PATCHAIL + ["sweep", "--tasks", "cartpole_swingup", "--methods", "rl", "--seeds", "1",
+                                      "--preset", "smoke", "--out", str(tmp_path / "r"), *args],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and message in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+    with pytest.raises(SweepError):
+        run_sweep(plan_sweep(["cartpole_swingup"], ["rl"], [1], preset="smoke"), tmp_path / "r2", backend="slurm")
