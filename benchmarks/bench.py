@@ -109,6 +109,25 @@ def patchail_update_ms(preset: str, bs: int, precision: str, reps: int, method: 
     return 1000 * timeit(lambda: agent.update(batch, 10_000), reps, warmup=1)
 
 
+def patchail_update_parts_ms(preset: str, precision: str, reps: int) -> dict[str, float]:
+    """Where one imitation update's time goes: its three steps timed alone on the same batch."""
+    from patchail.agents import make_agent
+    from patchail.config import make_config
+
+    cfg = make_config(preset, method="patchail", precision=precision, device="cpu")
+    agent = make_agent((3 * cfg.frame_stack, cfg.image_size, cfg.image_size), 6, cfg)
+    batch = imitation_batches(cfg, cfg.batch_size, 6)
+    a, e = batch.agent, batch.expert
+    expert_pixels = agent.pixel_pairs(e.obs, e.next_obs_1)
+    agent_pixels = agent.pixel_pairs(a.obs_seq[:, 0], a.obs_seq[:, 1])[:cfg.disc_batch_size]
+    reward = torch.zeros(cfg.batch_size)
+    return {"discriminator step (Eq. 4 + penalty)": 1000 * timeit(
+                lambda: agent.update_discriminator(expert_pixels, agent_pixels), reps),
+            "relabelling": 1000 * timeit(lambda: agent.relabel(a.obs_seq, a.pair_weight, expert_pixels), reps),
+            "critic and actor": 1000 * timeit(lambda: agent.learner.update_on_rewards(a, reward, 10_000), reps),
+            "whole update": 1000 * timeit(lambda: agent.update(batch, 10_000), reps)}
+
+
 def disc_forward_ms(fused: bool, reps: int) -> float:
     """The cpu preset's relabelling forward: the patch discriminator (16/32/64) on 384 uint8 pairs
     at 64 px in bf16, through the fused uint8 path or as float pixels (the unfused scaling)."""
@@ -167,12 +186,17 @@ def main() -> None:
 
     if args.only in ("all", "layout"):
         for precision in ("fp32", "bf16"):
-            times = {}
-            for fmt, name in ((torch.contiguous_format, "NCHW"), (torch.channels_last, "channels-last")):
-                times[name] = patchail_update_ms("cpu", 128, precision, reps, encoder_layout=fmt)
-                put(f"patchail update ms, cpu preset, {precision}, learner encoder {name}", times[name])
+            times: dict[str, float] = {}
+            for _ in range(3):  # alternate the layouts, keep each one's best: the machine's speed drifts
+                for fmt, name in ((torch.contiguous_format, "NCHW"), (torch.channels_last, "channels-last")):
+                    ms = patchail_update_ms("cpu", 128, precision, reps, encoder_layout=fmt)
+                    times[name] = min(times.get(name, ms), ms)
+            for name, ms in times.items():
+                put(f"patchail update ms, cpu preset, {precision}, learner encoder {name} (best of 3)", ms)
             put(f"channels-last / NCHW encoder, patchail update time, {precision}",
                 times["channels-last"] / times["NCHW"], "{:.2f}x")
+        for part, ms in patchail_update_parts_ms("cpu", "fp32", reps).items():
+            put(f"patchail update, cpu preset, fp32: {part} ms", ms)
     if args.only == "layout":
         rows_out(rows, args, results)
         return

@@ -1,0 +1,156 @@
+"""Draw the learning-curve figures of docs/results.md from the CSV files in docs/results/.
+
+Run from the repository root (needs only numpy and matplotlib):
+
+    .venv/bin/python docs/notes/make_results_figures.py
+
+It writes docs/images/results_*.png. The reference lines are typed in here rather than imported
+from patchail, so that the script runs without the package: the paper's expert return is
+Table 1 of the paper (src/patchail/experiments/paper_table.py, EXPERT), the demos' return is
+the bundled cartpole_swingup demos (docs/demos.md).
+"""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")  # files only, no display needed
+import matplotlib.patches  # noqa: E402
+import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.ticker  # noqa: E402
+import numpy as np  # noqa: E402
+
+DOCS = Path(__file__).resolve().parents[1]
+RESULTS, IMAGES = DOCS / "results", DOCS / "images"
+PAPER_EXPERT = 859.0  # the paper's DrQ-v2 expert on cartpole_swingup, Table 1
+DEMOS_RETURN = 780.7  # the bundled demos (scripted swing-up + LQR), docs/demos.md
+BUDGET_MIN = 90  # --minutes of benchmarks/learning_check.sh
+
+# one colour per method, the same in every figure
+COLOURS = {"patchail": "tab:blue", "patchail-w": "tab:orange", "patchail-b": "tab:green",
+           "shared-enc": "tab:red", "indep-enc": "tab:purple"}
+
+
+def read(name: str) -> dict[str, np.ndarray]:
+    with open(RESULTS / name, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
+
+
+def minutes_at(frames: np.ndarray, train: dict[str, np.ndarray]) -> np.ndarray:
+    """Training minutes at each eval frame, interpolated from train.csv's (frame, elapsed_s).
+
+    An eval after the last train.csv row (the final evaluation where the budget stopped a run)
+    is extrapolated at the run's last speed; np.interp alone would clamp it."""
+    f, s = train["frame"], train["elapsed_s"]
+    out = np.interp(frames, f, s)
+    beyond = frames > f[-1]
+    out[beyond] = s[-1] + (frames[beyond] - f[-1]) * (s[-1] - s[-2]) / (f[-1] - f[-2])
+    return out / 60
+
+
+def curve(ax, x, ev, label, colour, marker="o", band=True):
+    ax.plot(x, ev["return"], "-", color=colour, label=label, marker=marker, markersize=3.5, linewidth=1.6)
+    if band:  # spread of the 5 evaluation episodes, not of seeds
+        ax.fill_between(x, ev["return"] - ev["return_std"], ev["return"] + ev["return_std"],
+                        color=colour, alpha=0.12, linewidth=0)
+
+
+def band_legend(ax, **kw):
+    """The legend, with one entry saying what the shading is."""
+    handles, labels = ax.get_legend_handles_labels()
+    handles.append(matplotlib.patches.Patch(color="gray", alpha=0.25))
+    labels.append("± std of the 5 eval episodes")
+    ax.legend(handles, labels, **kw)
+
+
+def references(ax, demos=True):
+    ax.axhline(PAPER_EXPERT, color="black", linestyle="--", linewidth=1,
+               label=f"paper's expert ({PAPER_EXPERT:.0f})")
+    if demos:
+        ax.axhline(DEMOS_RETURN, color="tab:brown", linestyle="--", linewidth=1,
+                   label=f"bundled demos ({DEMOS_RETURN})")
+
+
+def style(ax, xlabel="frames", kilo=True):
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("eval return (true reward)")
+    ax.set_ylim(0, 1000)
+    ax.grid(alpha=0.3)
+    if kilo:
+        ax.xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda v, _: f"{v / 1000:.0f}K"))
+
+
+def save(fig, name: str) -> None:
+    path = IMAGES / name
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    print(path.relative_to(DOCS.parent))
+
+
+def drqv2() -> None:
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    runs = [("seed 1", "drqv2_cpu_cartpole_swingup_repeat8_lr5e-4_preact1e-3_seed1_eval.csv", "tab:blue"),
+            ("seed 2 (stopped at 60K)", "drqv2_cpu_cartpole_swingup_repeat8_lr5e-4_preact1e-3_seed2_eval_partial.csv",
+             "tab:orange")]
+    for label, name, colour in runs:
+        ev = read(name)
+        curve(ax, ev["frame"], ev, label, colour)
+    references(ax, demos=False)
+    style(ax)
+    ax.set_xlim(0, 102_000)
+    ax.set_title("DrQ-v2 on the true reward, cartpole_swingup, cpu preset")
+    band_legend(ax, loc="upper left", bbox_to_anchor=(0, 0.83), fontsize=9)
+    save(fig, "results_drqv2_cpu_cartpole_swingup.png")
+
+
+def patchail() -> None:
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    for seed, colour in ((1, "tab:blue"), (2, "tab:cyan")):
+        ev = read(f"patchail_cpu_cartpole_swingup_pose_w8_200k_seed{seed}_eval.csv")
+        curve(ax, ev["frame"], ev, f"PatchAIL, seed {seed}", colour)
+    references(ax)
+    style(ax)
+    ax.set_xlim(0, 204_000)
+    ax.set_title("PatchAIL from 10 demos (no reward), cartpole_swingup, cpu preset")
+    band_legend(ax, loc="upper left", bbox_to_anchor=(0, 0.75), fontsize=9, ncol=2)
+    save(fig, "results_patchail_cpu_cartpole_swingup.png")
+
+
+def methods() -> None:
+    runs = [("patchail", "patchail_cpu_cartpole_swingup_pose_w8_200k_seed1"),
+            ("patchail-w", "patchail-w_cpu_cartpole_swingup_seed1"),
+            ("patchail-b", "patchail-b_cpu_cartpole_swingup_seed1"),
+            ("shared-enc", "shared-enc_cpu_cartpole_swingup_seed1"),
+            ("indep-enc", "indep-enc_cpu_cartpole_swingup_seed1")]
+    fig, (by_frames, by_time) = plt.subplots(1, 2, figsize=(12, 4.4), sharey=True)
+    for method, stem in runs:
+        ev, train = read(f"{stem}_eval.csv"), read(f"{stem}_train.csv")
+        marker = "s" if method.endswith("-enc") else "o"  # encoder baselines vs patch methods
+        curve(by_frames, ev["frame"], ev, method, COLOURS[method], marker, band=False)
+        curve(by_time, minutes_at(ev["frame"], train), ev, method, COLOURS[method], marker, band=False)
+    for ax in (by_frames, by_time):
+        references(ax)
+    style(by_frames)
+    by_frames.set_xlim(0, 204_000)
+    by_frames.set_title("by frames")
+    style(by_time, "training wall time (minutes, one thread)", kilo=False)
+    by_time.set_ylabel("")
+    by_time.set_xlim(0, BUDGET_MIN + 2)
+    by_time.axvline(BUDGET_MIN, color="gray", linewidth=1)
+    by_time.text(BUDGET_MIN - 1, 700, f"{BUDGET_MIN}-minute budget", ha="right", va="center", color="gray",
+                 fontsize=8)
+    by_time.set_title("by training time")
+    by_frames.legend(loc="upper left", bbox_to_anchor=(0, 0.75), fontsize=8, ncol=2)
+    fig.suptitle("Five imitation methods from 10 demos, cartpole_swingup, cpu preset, seed 1")
+    save(fig, "results_methods_cpu_cartpole_swingup.png")
+
+
+if __name__ == "__main__":
+    IMAGES.mkdir(exist_ok=True)
+    drqv2()
+    patchail()
+    methods()
