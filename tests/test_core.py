@@ -31,7 +31,7 @@ OBS = (9, 32, 32)
 # ---------------------------------------------------------------------- the registry
 def test_every_method_list_comes_from_the_registry():
     assert IMITATION_METHODS == tuple(METHODS) == ("patchail", "patchail-w", "patchail-b", "shared-enc",
-                                                   "indep-enc", "bc")
+                                                   "indep-enc", "bc", "rot")
     assert methods_where(has_patches=True) == ("patchail", "patchail-w", "patchail-b")
     assert methods_where(has_discriminator=True) == IMITATION_METHODS[:5]
     assert methods_where(uses_similarity=True) == ("patchail-w", "patchail-b")

@@ -217,7 +217,7 @@ def test_every_method_runs_end_to_end(method, tmp_path):
     evals = list(csv.DictReader(open(tmp_path / method / "eval.csv")))
     assert [int(r["frame"]) for r in evals] == [0, 600, 1200]
     train_rows = list(csv.DictReader(open(tmp_path / method / "train.csv")))
-    key = "bc_loss" if method == "bc" else "loss"
+    key = {"bc": "bc_loss", "rot": "critic_loss"}.get(method, "loss")  # rot has no discriminator
     assert np.isfinite(float(train_rows[-1][key]))
 
 

@@ -100,9 +100,18 @@ class Config:
     reward_scale: float = _f(1.0, "multiplies the imitation reward (0.5 for patchail-b by default)")
     feature_target_every_steps: int = _f(20_000, "shared-enc: agent steps between copies of the critic encoder "
                                                  "into the discriminator's feature processor (0: live encoder)")
-    bc_weight: float = _f(0.0, "initial weight of the BC loss added to the actor loss (needs demo actions)",
-                          flag="bc-weight")
+    # the bc-augmented grid: the appendix's comparison, every method from 1 demo, BC annealed from 1
+    bc_weight: float = _f(0.0, "initial weight of the BC loss added to the actor loss of the AIL methods (needs demo "
+                               "actions; rot has its own Q-filtered BC term)", flag="bc-weight",
+                          grid="bc-augmented", grid_values=(1.0,), grid_with={"episodes": 1})
     bc_anneal_steps: int = _f(100_000, "agent steps over which the BC weight decays linearly to 0")
+    # --- ROT (method rot; docs/imitation.md says where each value comes from)
+    rot_bc_pretrain_steps: int = _f(10_000, "rot: behaviour-cloning steps on the demos before online training")
+    rot_alpha: float = _f(1.0, "rot: weight alpha of the Q-filtered BC term in the actor loss")
+    rot_sinkhorn_eps: float = _f(0.05, "rot: entropic regularisation of the Sinkhorn OT plan")
+    rot_sinkhorn_iters: int = _f(100, "rot: Sinkhorn iterations per reward computation")
+    rot_reward_target: float = _f(10.0, "rot: the OT rewards are scaled once so that the first episode's "
+                                        "return has this magnitude")
     # --- evaluation, logging, checkpoints
     eval_every_frames: int = _f(20_000, "frames between evaluations (also at frame 0)")
     eval_episodes: int = _f(10, "episodes per evaluation")
@@ -119,12 +128,13 @@ class Config:
                     "batch_size", "feature_dim", "hidden_dim", "encoder_channels", "update_every_steps",
                     "eval_every_frames", "log_every_frames", "checkpoint_every_frames", "lr",
                     "disc_kernel_size", "disc_width", "disc_batch_size", "disc_hidden_dim", "bc_anneal_steps",
-                    "disc_lr", "reward_scale"]
+                    "disc_lr", "reward_scale", "rot_sinkhorn_eps", "rot_sinkhorn_iters", "rot_reward_target"]
         for key in positive:
             if getattr(self, key) <= 0:
                 raise ConfigError(f"config key {key!r} must be > 0, got {getattr(self, key)!r}")
         for key in ["exploration_steps", "eval_episodes", "aug_pad", "num_threads", "seed", "actor_preact_penalty",
                     "episodes", "gp_coef", "bc_weight", "feature_target_every_steps", "sim_lambda",
+                    "rot_bc_pretrain_steps", "rot_alpha",
                     "stop_return", "max_minutes"]:
             if getattr(self, key) < 0:
                 raise ConfigError(f"config key {key!r} must be >= 0, got {getattr(self, key)!r}")

@@ -8,7 +8,7 @@
 from patchail.agents.drqv2 import DrQV2Agent, sample_clipped
 from patchail.agents.imitation import ImitationAgent
 from patchail.agents.learners import LEARNERS, make_learner
-from patchail.agents.methods import (BehaviourCloning, IndependentEncoderAIL, PatchAIL, PatchAILB, PatchAILW,
+from patchail.agents.methods import (ROT, BehaviourCloning, IndependentEncoderAIL, PatchAIL, PatchAILB, PatchAILW,
                                      SharedEncoderAIL)
 from patchail.agents.registry import IMITATION_METHODS, METHODS, is_imitation, method_class, methods_where
 from patchail.config import Config
@@ -22,5 +22,5 @@ def make_agent(obs_shape: tuple[int, ...], action_dim: int, cfg: Config):
 
 
 __all__ = ["BehaviourCloning", "DrQV2Agent", "IMITATION_METHODS", "ImitationAgent", "IndependentEncoderAIL",
-           "LEARNERS", "METHODS", "PatchAIL", "PatchAILB", "PatchAILW", "SharedEncoderAIL", "is_imitation",
+           "LEARNERS", "METHODS", "ROT", "PatchAIL", "PatchAILB", "PatchAILW", "SharedEncoderAIL", "is_imitation",
            "make_agent", "make_learner", "method_class", "methods_where", "sample_clipped"]

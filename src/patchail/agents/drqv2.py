@@ -216,6 +216,24 @@ class DrQV2Agent:
         with self.autocast():
             return F.mse_loss(self.actor(h).float(), action.float())
 
+    @torch.no_grad()
+    def q_filter(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """The soft Q-filter of ROT: the fraction of samples ``(B, 3k, H, W)`` where the critic
+        rates the expert's ``action`` ``(B, A)`` above the policy's, ``Q(s, a_E) > Q(s, pi(s))``
+        (each Q the minimum of the twin heads)."""
+        with self.autocast():
+            h = self.encoder(obs)
+            q_expert = torch.min(*self.critic(h, action))
+            q_policy = torch.min(*self.critic(h, self.actor(h)))
+        return (q_expert.float() > q_policy.float()).float().mean()
+
+    @torch.no_grad()
+    def embed(self, obs: torch.Tensor) -> torch.Tensor:
+        """Features ``(B, feature_dim)`` of observations for trajectory matching: the encoder, then
+        the target critic's trunk (the slowly moving representation ROT matches in)."""
+        with self.autocast():
+            return self.critic_target.trunk(self.encoder(obs)).float()
+
     # ------------------------------------------------------------------ persistence
     def state_dict(self) -> dict:
         state = {name: net.state_dict() for name, net in self.modules().items()}

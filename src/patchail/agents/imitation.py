@@ -57,6 +57,9 @@ class ImitationAgent:
     learns_online: ClassVar[bool] = True
     #: Needs the demonstrations' actions (not only observations).
     needs_expert_actions: ClassVar[bool] = False
+    #: Rewards are computed per finished episode and written into replay (:meth:`episode_rewards`);
+    #: the replay then samples finished episodes only.
+    rewards_at_episode_end: ClassVar[bool] = False
     #: Config values the method brings, from the paper's table (an explicit value wins).
     defaults: ClassVar[dict] = {}
     #: Config changes per preset (docs/presets.md says why each exists).
@@ -117,6 +120,19 @@ class ImitationAgent:
 
     def before_update(self, step: int) -> None:
         """Called at the start of every update (shared-enc refreshes its feature processor)."""
+
+    def episode_rewards(self, agent_obs: torch.Tensor, expert_trajectories: list[torch.Tensor]):
+        """Methods with :attr:`rewards_at_episode_end`: the rewards ``(T,)`` of an episode's
+        observations ``(T, 3k, H, W)`` (each reached by one agent step) given the expert's."""
+        raise NotImplementedError
+
+    def pretrain_steps(self) -> int:
+        """Steps of offline pretraining still to do before online training (0 for most methods)."""
+        return 0
+
+    def pretrain(self, sample_expert, steps: int) -> list[float]:
+        """``steps`` offline updates on ``sample_expert(batch_size)`` expert batches; the losses."""
+        raise NotImplementedError
 
     # ------------------------------------------------------------------ discriminator input
     def pixel_pairs(self, obs: torch.Tensor, next_obs: torch.Tensor) -> torch.Tensor:

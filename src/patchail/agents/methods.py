@@ -9,6 +9,7 @@ they share (discriminator step and penalty, relabelling, learner step) live once
 from __future__ import annotations
 
 import copy
+import math
 
 import torch
 
@@ -16,7 +17,7 @@ from patchail.agents.drqv2 import adam
 from patchail.agents.imitation import ImitationAgent
 from patchail.data.batches import ImitationBatch
 from patchail.rewards import (EncoderDiscriminator, LatentDiscriminator, PatchDiscriminator, aggregate_patch_rewards,
-                              patch_similarity, patchail_b_reward, patchail_w_reward, reward_from_logits)
+                              ot_rewards, patch_similarity, patchail_b_reward, patchail_w_reward, reward_from_logits)
 
 #: Every imitation method, cpu preset (docs/presets.md): a discriminator step with its gradient
 #: penalty plus the relabelling of every one-step pair cost several DrQ-v2 updates, so the cpu
@@ -219,3 +220,86 @@ class BehaviourCloning(ImitationAgent):
     def load_state_dict(self, state: dict) -> None:
         super().load_state_dict(state)
         self.bc_opt.load_state_dict(state["bc_opt"])
+
+
+# ---------------------------------------------------------------------- ROT
+class ROT(ImitationAgent):
+    """ROT (Haldar et al., 2022), the BC-augmented baseline of the paper's appendix.
+
+    Phase 1 clones the demos' actions (:meth:`pretrain`). Phase 2 fine-tunes with the learner on
+    optimal-transport rewards: when an episode ends, its observations and the expert's are
+    embedded (:meth:`DrQV2Agent.embed`), and each step is rewarded by minus its row of the
+    cosine cost weighted by the entropic OT plan against the closest expert trajectory
+    (:func:`patchail.rewards.ot_rewards`), scaled once so that the first episode's return has
+    magnitude ``rot_reward_target``. The actor loss adds ``alpha * lambda * BC`` on expert
+    samples, with the soft Q-filter ``lambda`` (:meth:`DrQV2Agent.q_filter`).
+    """
+
+    name = "rot"
+    summary = "ROT: BC pretraining, then OT trajectory-matching rewards and a Q-filtered BC term"
+    has_discriminator = False
+    needs_expert_actions = True
+    rewards_at_episode_end = True
+    # the pretrained policy explores from the first step (no uniform random phase)
+    defaults = {"exploration_steps": 0}
+    preset_defaults = {"cpu": {**_CPU_UPDATE_EVERY["cpu"], "rot_bc_pretrain_steps": 2_000},
+                       "smoke": {"rot_bc_pretrain_steps": 20}}
+    metric_keys = ("train/bc_loss", "rot/q_filter", "rot/reward_scale")
+
+    def __init__(self, obs_shape, action_dim, cfg) -> None:
+        super().__init__(obs_shape, action_dim, cfg)
+        self.bc_opt = adam(self.learner.policy_parameters(), cfg.lr)
+        self.pretrained_steps = 0
+        self.ot_scale = float("nan")  # set by the first episode
+
+    # ------------------------------------------------------------------ phase 1
+    def pretrain_steps(self) -> int:
+        return max(0, self.cfg.rot_bc_pretrain_steps - self.pretrained_steps)
+
+    def pretrain(self, sample_expert, steps: int) -> list[float]:
+        losses = []
+        for _ in range(steps):
+            expert = sample_expert(self.cfg.batch_size).to(self.device)
+            loss = self.learner.bc_loss(expert.obs, expert.action, train_encoder=True)
+            self.bc_opt.zero_grad(set_to_none=True)
+            loss.backward()
+            self.bc_opt.step()
+            losses.append(loss.detach())
+            self.pretrained_steps += 1
+        return [float(v) for v in losses]
+
+    # ------------------------------------------------------------------ phase 2
+    def episode_rewards(self, agent_obs: torch.Tensor, expert_trajectories: list[torch.Tensor]):
+        cfg = self.cfg
+        embed = self.learner.embed
+        experts = [embed(e.to(self.device)) for e in expert_trajectories]
+        rewards, _ = ot_rewards(embed(agent_obs.to(self.device)), experts, cfg.rot_sinkhorn_eps,
+                                cfg.rot_sinkhorn_iters)
+        if math.isnan(self.ot_scale):  # the first episode fixes the scale for the run
+            self.ot_scale = cfg.rot_reward_target / max(float(rewards.sum().abs()), 1e-8)
+        return (self.ot_scale * rewards).cpu()
+
+    def update(self, batch: ImitationBatch, step: int) -> dict[str, torch.Tensor]:
+        agent, expert = batch.agent.to(self.device), batch.expert.to(self.device)
+        metrics: dict[str, torch.Tensor] = {}
+
+        def q_filtered_bc() -> torch.Tensor:
+            lam = self.learner.q_filter(expert.obs, expert.action)
+            bc = self.learner.bc_loss(expert.obs, expert.action, train_encoder=False)
+            metrics.update({"train/bc_loss": bc.detach(), "rot/q_filter": lam})
+            return self.cfg.rot_alpha * lam * bc
+
+        metrics.update(self.learner.update_on_rewards(agent, agent.reward, step, actor_extra=q_filtered_bc))
+        metrics["train/batch_reward"] = agent.reward.mean()
+        metrics["rot/reward_scale"] = torch.tensor(self.ot_scale)
+        return metrics
+
+    def state_dict(self) -> dict:
+        return {**super().state_dict(), "bc_opt": self.bc_opt.state_dict(), "pretrained_steps": self.pretrained_steps,
+                "ot_scale": self.ot_scale}
+
+    def load_state_dict(self, state: dict) -> None:
+        super().load_state_dict(state)
+        self.bc_opt.load_state_dict(state["bc_opt"])
+        self.pretrained_steps = int(state["pretrained_steps"])
+        self.ot_scale = float(state["ot_scale"])

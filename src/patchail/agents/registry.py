@@ -8,13 +8,14 @@ validation all ask this module; none compares method names. A method's class say
 from __future__ import annotations
 
 from patchail.agents.imitation import ImitationAgent
-from patchail.agents.methods import (BehaviourCloning, IndependentEncoderAIL, PatchAIL, PatchAILB, PatchAILW,
+from patchail.agents.methods import (ROT, BehaviourCloning, IndependentEncoderAIL, PatchAIL, PatchAILB, PatchAILW,
                                      SharedEncoderAIL)
 from patchail.config import RL, ConfigError
 
 #: Imitation methods by name, in the order of the paper's tables.
 METHODS: dict[str, type[ImitationAgent]] = {
-    cls.name: cls for cls in (PatchAIL, PatchAILW, PatchAILB, SharedEncoderAIL, IndependentEncoderAIL, BehaviourCloning)
+    cls.name: cls for cls in (PatchAIL, PatchAILW, PatchAILB, SharedEncoderAIL, IndependentEncoderAIL, BehaviourCloning,
+                              ROT)
 }
 #: ``patchail train --method`` values.
 IMITATION_METHODS: tuple[str, ...] = tuple(METHODS)

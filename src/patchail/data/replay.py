@@ -138,6 +138,8 @@ class ReplayBuffer:
         dtype: storage dtype (uint8 pixels; float32 for state vectors).
         storage: directory of memory-mapped chunk files (a run's ``replay/``), or ``None`` for memory.
         chunk_steps: steps per chunk (default: about ``CHUNK_BYTES`` of frames).
+        sample_open_episode: ``False`` samples only finished episodes (for rewards that are
+            written when an episode ends, :meth:`set_rewards`).
     """
 
     def __init__(
@@ -152,6 +154,7 @@ class ReplayBuffer:
         dtype=np.uint8,
         storage: str | Path | None = None,
         chunk_steps: int | None = None,
+        sample_open_episode: bool = True,
     ) -> None:
         if capacity < frame_stack + nstep + 1:
             raise ValueError(f"capacity {capacity} is too small for frame_stack and nstep")
@@ -174,8 +177,10 @@ class ReplayBuffer:
                   "rewards": ((), np.float32), "terminal": ((), np.bool_), "ep_start": ((), np.int64)}
         self._fields = {name: _ChunkedArray(name, self.chunk_steps, shape, dt, self.storage)
                         for name, (shape, dt) in fields.items()}
+        self.sample_open_episode = sample_open_episode
         self._added = 0  # absolute index of the next step to be written
         self._current_start = -1
+        self._open = False  # an episode was started and not ended by end_episode()
 
     # ------------------------------------------------------------------ writing
     def _write(self, frame: np.ndarray, action, reward: float, terminal: bool) -> None:
@@ -197,7 +202,20 @@ class ReplayBuffer:
     def add_first(self, obs: np.ndarray) -> None:
         """Start an episode with the observation returned by ``reset()``."""
         self._current_start = self._added
+        self._open = True
         self._write(obs, 0.0, 0.0, False)
+
+    def end_episode(self) -> None:
+        """The current episode is over: with ``sample_open_episode=False`` it may now be sampled."""
+        self._open = False
+
+    def set_rewards(self, start: int, rewards: np.ndarray) -> None:
+        """Write the rewards of steps ``start .. start + len(rewards) - 1`` (already stored)."""
+        if start < self.oldest or start + len(rewards) > self._added:
+            raise ValueError(f"steps {start}..{start + len(rewards) - 1} are not held "
+                             f"({self.oldest}..{self._added - 1})")
+        for i, r in enumerate(np.asarray(rewards, np.float32)):
+            self._fields["rewards"].write(start + i, r)
 
     def add(self, action: np.ndarray, reward: float, obs: np.ndarray, terminated: bool) -> None:
         """Append the step ``(action, reward, next obs)``; ``terminated`` excludes truncation."""
@@ -224,6 +242,26 @@ class ReplayBuffer:
         """Memory of one stored step (frame + action + reward + flags + episode index)."""
         return float(sum(arr.nbytes_per_step() for arr in self._fields.values()))
 
+    def can_sample(self) -> bool:
+        """Whether :meth:`sample` has a transition to draw from."""
+        hi = self._current_start - 1 if not self.sample_open_episode and self._open else self._added - 1
+        return hi > self.oldest
+
+    def current_episode(self) -> np.ndarray:
+        """Absolute indices of the steps of the newest episode (running or just ended)."""
+        return np.arange(max(self._current_start, self.oldest), self._added)
+
+    def episodes(self) -> list[np.ndarray]:
+        """Absolute indices of the steps of every episode held, oldest first (the first may be cut)."""
+        held = np.arange(self.oldest, self._added)
+        starts = self._get("ep_start", held)
+        cuts = np.flatnonzero(np.diff(starts)) + 1
+        return np.split(held, cuts) if len(held) else []
+
+    def observations(self, idx: np.ndarray) -> torch.Tensor:
+        """The stacked observations ``(len(idx), 3k, H, W)`` at absolute steps ``idx``."""
+        return self._stacks(np.asarray(idx))
+
     def frames(self, idx: np.ndarray) -> np.ndarray:
         """The stored newest frames of absolute steps ``idx``, ``(len(idx), C, H, W)``."""
         return self._fields["frames"].gather(np.asarray(idx))
@@ -246,6 +284,8 @@ class ReplayBuffer:
     def sample_indices(self, batch_size: int) -> np.ndarray:
         """Uniformly sample absolute step indices that have a next step (rejection sampling)."""
         lo, hi = self.oldest, self._added - 1
+        if not self.sample_open_episode and self._open:
+            hi = self._current_start - 1  # only finished episodes
         if hi <= lo:
             raise RuntimeError("the replay buffer holds no complete transition yet")
         idx = self.rng.integers(lo, hi, size=batch_size)
@@ -330,8 +370,8 @@ class ReplayBuffer:
         """Counters and random state, plus (in memory only) the held steps. With ``storage`` the
         steps are already in their files, and the state stays a few hundred bytes."""
         state: dict[str, Any] = {"capacity": self.capacity, "chunk_steps": self.chunk_steps, "added": self._added,
-                                 "current_start": self._current_start, "rng": self.rng.bit_generator.state,
-                                 "on_disk": self.storage is not None}
+                                 "current_start": self._current_start, "open": self._open,
+                                 "rng": self.rng.bit_generator.state, "on_disk": self.storage is not None}
         if self.storage is None:
             held = np.arange(self.oldest, self._added)
             state["first"] = self.oldest
@@ -369,6 +409,7 @@ class ReplayBuffer:
                     arr.chunk(c)  # every chunk the checkpoint's window needs must be there
         self._added = added
         self._current_start = int(state["current_start"])
+        self._open = bool(state.get("open", True))
         self.rng.bit_generator.state = state["rng"]
 
     def flush(self) -> None:

@@ -2,6 +2,7 @@
 
 from patchail.rewards.discriminators import (ConvSpec, EncoderDiscriminator, LatentDiscriminator, PatchDiscriminator, PatchGeometry,
                                              conv_geometry, patch_grid, patch_layers)
+from patchail.rewards.ot import cosine_cost, ot_rewards, sinkhorn_plan
 from patchail.rewards.functional import (AGGREGATIONS, REWARD_KINDS, SIMILARITY_MODES, aggregate_patch_rewards,
                                          gradient_penalty, patch_discriminator_loss, patch_distribution,
                                          patch_similarity, patchail_b_reward, patchail_w_reward,
@@ -11,5 +12,5 @@ __all__ = [
     "AGGREGATIONS", "REWARD_KINDS", "SIMILARITY_MODES", "ConvSpec", "EncoderDiscriminator", "LatentDiscriminator", "PatchDiscriminator",
     "PatchGeometry", "aggregate_patch_rewards", "conv_geometry", "gradient_penalty", "patch_discriminator_loss",
     "patch_distribution", "patch_grid", "patch_layers", "patch_similarity", "patchail_b_reward",
-    "patchail_w_reward", "reward_from_logits",
+    "patchail_w_reward", "reward_from_logits", "cosine_cost", "ot_rewards", "sinkhorn_plan",
 ]

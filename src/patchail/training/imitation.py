@@ -58,11 +58,27 @@ class ImitationTrainer(Trainer):
     def stored_reward(self, reward: float) -> float:
         return 0.0
 
+    def before_training(self) -> None:
+        steps = self.agent.pretrain_steps()
+        if steps:  # offline first (ROT's BC pretraining); checkpointed with the agent, so done once
+            losses = self.agent.pretrain(lambda n: self.expert.sample(n), steps)
+            print(f"pretrained on the demos for {steps} steps: BC loss {losses[0]:.4f} -> {losses[-1]:.4f}",
+                  flush=True)
+
+    def episode_ended(self) -> None:
+        if not self.agent.rewards_at_episode_end:
+            return
+        steps = self.replay.current_episode()[1:]  # the observations each agent step reached
+        experts = [self.expert.observations(ep[1:]) for ep in self.expert.episodes()]
+        rewards = self.agent.episode_rewards(self.replay.observations(steps), experts)
+        self.replay.set_rewards(int(steps[0]), rewards.numpy())
+
     def sample_batch(self) -> ImitationBatch:
         cfg = self.cfg
         if not self.agent.learns_online:  # offline (BC): expert transitions alone
             return ImitationBatch(None, self.expert.sample(cfg.batch_size))
-        return ImitationBatch(self.replay.sample(cfg.batch_size, pairs=True),
+        # the one-step pairs of each return only where a discriminator relabels them
+        return ImitationBatch(self.replay.sample(cfg.batch_size, pairs=self.agent.has_discriminator),
                               self.expert.sample(cfg.disc_batch_size, next_obs_1=True))
 
     def state_dict(self) -> dict[str, Any]:

@@ -137,7 +137,8 @@ class Trainer:
         # frames in memory-mapped files of the run directory: a checkpoint holds only counters
         self.replay = ReplayBuffer(cfg.replay_capacity, frame_shape, self.action_dim, frame_stack=stack,
                                    nstep=cfg.nstep, gamma=cfg.gamma, seed=cfg.seed + 1,
-                                   dtype=self.env.observation_space.dtype, storage=self.out / REPLAY_DIR)
+                                   dtype=self.env.observation_space.dtype, storage=self.out / REPLAY_DIR,
+                                   sample_open_episode=not getattr(self.agent, "rewards_at_episode_end", False))
         self.rng = np.random.default_rng(cfg.seed + 2)  # uniform exploration actions
         self.c = Counters()
         self.train_log = CSVLog(self.out / "train.csv")
@@ -159,6 +160,12 @@ class Trainer:
     def sample_batch(self) -> ReplayBatch:
         """The input of one ``agent.update(batch, step)``."""
         return self.replay.sample(self.cfg.batch_size)
+
+    def before_training(self) -> None:
+        """Hook: work before the first agent step of a session (ROT's BC pretraining)."""
+
+    def episode_ended(self) -> None:
+        """Hook: an episode just ended and is in replay (ROT writes its rewards here)."""
 
     # ------------------------------------------------------------------ checkpoints
     @property
@@ -291,7 +298,8 @@ class Trainer:
     def train_step(self) -> None:
         """One update, once exploration is over and every ``update_every_steps`` agent steps."""
         cfg = self.cfg
-        if self.c.step >= cfg.exploration_steps and self.c.step % cfg.update_every_steps == 0:
+        if (self.c.step >= cfg.exploration_steps and self.c.step % cfg.update_every_steps == 0
+                and self.replay.can_sample()):
             self._accumulate(self.agent.update(self.sample_batch(), self.c.step))
 
     def reached_stop_return(self) -> bool:
@@ -311,6 +319,7 @@ class Trainer:
         bar = self._progress_bar(resumed)
         self._session = _Session(time.perf_counter(), self.c.elapsed, self.c.frame)
         try:
+            self.before_training()
             if self.c.frame == 0 and self.c.next_eval == 0:
                 self.evaluate()
             while not self.done():
@@ -354,6 +363,8 @@ class Trainer:
         if terminated or truncated:
             self.c.episode += 1
             s.last_return, s.obs = s.episode_return, None
+            self.replay.end_episode()
+            self.episode_ended()
             if self.c.frame >= self.c.next_checkpoint or self.c.frame >= cfg.frames:
                 self.c.next_checkpoint = next_due(self.c.frame, cfg.checkpoint_every_frames)
                 self.save()

@@ -1,0 +1,146 @@
+"""ROT: the Sinkhorn plan, optimal-transport rewards, the soft Q-filter, BC pretraining, real runs."""
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import torch
+
+from patchail.agents import ROT, make_agent
+from patchail.config import make_config
+from patchail.data import random_replay_batch
+from patchail.rewards import cosine_cost, ot_rewards, sinkhorn_plan
+from patchail.training import load_checkpoint
+
+PATCHAIL = [sys.executable, "-m", "patchail.cli"]
+OBS = (9, 32, 32)
+
+
+def test_sinkhorn_plan_has_uniform_marginals():
+    cost = torch.tensor([[0.0, 1.0], [1.0, 0.0], [0.5, 0.5]])
+    plan = sinkhorn_plan(cost, eps=0.05, iters=100)  # the default iterations
+    torch.testing.assert_close(plan.sum(1), torch.full((3,), 1 / 3), atol=1e-4, rtol=0)
+    torch.testing.assert_close(plan.sum(0), torch.full((2,), 1 / 2), atol=1e-6, rtol=0)
+    # a square cost with a zero diagonal: the plan goes (almost) all along the diagonal, 1/n each
+    plan = sinkhorn_plan(torch.ones(4, 4) - torch.eye(4), eps=0.01, iters=200)
+    torch.testing.assert_close(plan, torch.eye(4) / 4, atol=1e-6, rtol=0)
+
+
+def test_sinkhorn_row_marginals_converge_on_a_random_cost():
+    g = torch.Generator().manual_seed(0)
+    cost = cosine_cost(torch.randn(125, 50, generator=g), torch.randn(90, 50, generator=g))
+    plan = sinkhorn_plan(cost, eps=0.05, iters=100)
+    assert (plan >= 0).all()
+    torch.testing.assert_close(plan.sum(1), torch.full((125,), 1 / 125), atol=1e-4 / 125, rtol=0)
+    torch.testing.assert_close(plan.sum(0), torch.full((90,), 1 / 90), atol=1e-7, rtol=0)
+
+
+def test_cosine_cost_by_hand():
+    x = torch.tensor([[1.0, 0.0], [0.0, 2.0]])
+    y = torch.tensor([[3.0, 0.0], [-1.0, 0.0], [1.0, 1.0]])
+    expected = torch.tensor([[0.0, 2.0, 1 - 2 ** -0.5], [1.0, 1.0, 1 - 2 ** -0.5]])
+    torch.testing.assert_close(cosine_cost(x, y), expected)
+
+
+def test_the_expert_trajectory_itself_earns_the_highest_reward():
+    g = torch.Generator().manual_seed(0)
+    experts = [torch.randn(12, 8, generator=g) for _ in range(3)]
+    candidates = {"expert 1": experts[1].clone(), "expert 1, noisy": experts[1] + 0.5 * torch.randn(12, 8, generator=g),
+                  "random": torch.randn(12, 8, generator=g)}
+    totals = {}
+    for name, traj in candidates.items():
+        rewards, best = ot_rewards(traj, experts)
+        assert rewards.shape == (12,) and (rewards <= 1e-6).all()  # minus a cost
+        totals[name] = float(rewards.sum())
+        if name == "expert 1":
+            assert best == 1  # matched against the trajectory it copies
+    assert totals["expert 1"] > totals["expert 1, noisy"] > totals["random"]
+    assert totals["expert 1"] == pytest.approx(0.0, abs=1e-3)
+
+
+class FixedCritic(torch.nn.Module):
+    """Q(s, a) = w * sum(a): rates actions by their sign, whatever the state."""
+
+    def __init__(self, w: float) -> None:
+        super().__init__()
+        self.w = w
+
+    def forward(self, h, action):
+        q = self.w * action.float().sum(1)
+        return q, q
+
+
+@pytest.mark.parametrize("expert_sign,expected", [(1.0, 1.0), (-1.0, 0.0)])
+def test_soft_q_filter_counts_where_the_expert_action_dominates(expert_sign, expected):
+    agent = make_agent(OBS, 2, make_config("smoke", method="rot"))
+    learner = agent.learner
+    learner.critic = FixedCritic(10.0)
+    with torch.no_grad():  # a policy that outputs 0: |pi(s)| < 1 = |a_E| everywhere
+        for p in learner.actor.policy.parameters():
+            p.zero_()
+    batch = random_replay_batch(16, OBS, 2)
+    action = torch.full((16, 2), expert_sign)
+    assert learner.q_filter(batch.obs, action).item() == expected
+
+
+def test_bc_pretraining_lowers_the_bc_loss():
+    agent = make_agent(OBS, 2, make_config("smoke", method="rot", lr=1e-3))
+    assert isinstance(agent, ROT) and agent.pretrain_steps() == 20 and "critic" in agent.state_dict()
+    obs = random_replay_batch(32, OBS, 2).obs // 2
+    obs[16:] += 128
+    expert = random_replay_batch(32, OBS, 2)._replace(obs=obs, action=torch.tensor([[0.5, -0.5]] * 16 + [[-0.5, 0.5]] * 16))
+    losses = agent.pretrain(lambda n: expert, 60)
+    assert losses[-1] < 0.3 * losses[0] and agent.pretrain_steps() == 0
+
+
+def test_rewards_are_scaled_once_by_the_first_episode():
+    agent = make_agent(OBS, 1, make_config("smoke", method="rot", rot_reward_target=10.0))
+    g = torch.Generator().manual_seed(1)
+    episode = torch.randint(0, 256, (20, *OBS), generator=g, dtype=torch.uint8)
+    expert = [torch.randint(0, 256, (25, *OBS), generator=g, dtype=torch.uint8)]
+    first = agent.episode_rewards(episode, expert)
+    assert float(first.sum().abs()) == pytest.approx(10.0, rel=1e-5)
+    scale = agent.ot_scale
+    second = agent.episode_rewards(episode[:10], expert)
+    assert agent.ot_scale == scale and float(second.abs().sum()) != pytest.approx(10.0)
+
+
+def run(out, frames=2000, check=True):
+    cmd = PATCHAIL + ["train", "--method", "rot", "--task", "cartpole_swingup", "--preset", "smoke", "--episodes", "1",
+                      "--frames", str(frames), "--out", str(out), "--no-progress", "--set", "eval_every_frames=1000"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env={**os.environ, "OMP_NUM_THREADS": "1"})
+    if check:
+        assert proc.returncode == 0, proc.stderr
+    return proc
+
+
+def test_rot_trains_end_to_end_and_resumes_exactly_after_sigkill(tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    proc = run(a)
+    assert "pretrained on the demos for 20 steps" in proc.stdout and "done: rot 2000 frames" in proc.stdout
+    state = load_checkpoint(a / "checkpoint.pt")
+    assert state["agent"]["pretrained_steps"] == 20 and np.isfinite(state["agent"]["ot_scale"])
+    rewards = np.concatenate([np.load(f) for f in sorted((a / "replay").glob("rewards_*.npy"))])[:2000]
+    assert (rewards[1:500] < 0).all()  # the finished first episode got its OT rewards (minus a cost)
+    train = list(csv.DictReader(open(a / "train.csv")))
+    assert np.isfinite(float(train[-1]["q_filter"])) and np.isfinite(float(train[-1]["critic_loss"]))
+    cmd = PATCHAIL + ["train", "--method", "rot", "--task", "cartpole_swingup", "--preset", "smoke", "--episodes", "1",
+                      "--frames", "2000", "--out", str(b), "--no-progress", "--set", "eval_every_frames=1000"]
+    killed = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                              env={**os.environ, "OMP_NUM_THREADS": "1"})
+    deadline = time.time() + 300
+    while not (b / "checkpoint.pt").exists():
+        assert killed.poll() is None and time.time() < deadline, "run ended before it could be killed"
+        time.sleep(0.2)
+    time.sleep(1.0)  # into the second episode, past the checkpoint
+    os.kill(killed.pid, signal.SIGKILL)
+    assert killed.wait() == -signal.SIGKILL  # killed mid-run, not after it finished
+    run(b)
+    ra = [r["return"] for r in csv.DictReader(open(a / "eval.csv"))]
+    rb = [r["return"] for r in csv.DictReader(open(b / "eval.csv"))]
+    assert ra == rb  # pretraining, OT scale, BC optimizer and replay rewards were restored exactly
