@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import torch
 
-from patchail.agents import IMITATION_METHODS, make_agent
+from patchail.agents import IMITATION_METHODS, make_agent, method_class
 from patchail.config import ConfigError, make_config
 from patchail.data import ImitationBatch, ReplayBatch, random_replay_batch
 from patchail.rewards import aggregate_patch_rewards, patch_similarity, patchail_b_reward, patchail_w_reward
@@ -209,9 +209,14 @@ def test_every_method_runs_end_to_end(method, tmp_path):
     cfg = json.loads((tmp_path / method / "config.json").read_text())
     assert cfg["method"] == method and cfg["episodes"] == 3
     added = load_checkpoint(tmp_path / method / "checkpoint.pt")["replay"]["added"]
-    # the true reward never reaches the learner: the replay's reward files hold zeros
+    # the true reward (>= 0 on cartpole) never reaches the learner: the replay's reward files hold
+    # zeros, or ROT's optimal-transport rewards, minus a transport cost
     rewards = np.concatenate([np.load(f) for f in sorted((tmp_path / method / "replay").glob("rewards_*.npy"))])
-    assert len(rewards) >= added > 0 and not np.any(rewards)
+    assert len(rewards) >= added > 0
+    if method_class(method).rewards_at_episode_end:
+        assert (rewards[:added] <= 0).all() and (rewards[:added] < 0).any()
+    else:
+        assert not np.any(rewards)
     import csv
 
     evals = list(csv.DictReader(open(tmp_path / method / "eval.csv")))
