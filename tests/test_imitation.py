@@ -204,6 +204,8 @@ def train(out, method, *extra, check=True, frames=1200):
 @pytest.mark.parametrize("method", IMITATION_METHODS)
 def test_every_method_runs_end_to_end(method, tmp_path):
     extra = ["--bc-weight", "0.5"] if method == "shared-enc" else []  # BC on top of an AIL method too
+    if method == "rot":  # its updates start once the first episode (500 agent steps) has its rewards
+        extra = ["--set", "log_every_frames=200"]
     proc = train(tmp_path / method, method, "--episodes", "3", *extra)
     assert f"done: {method} 1200 frames" in proc.stdout
     cfg = json.loads((tmp_path / method / "config.json").read_text())
