@@ -25,12 +25,21 @@ def cpuinfo(tmp_path, flags):
 
 @pytest.mark.parametrize("flags,precision", [("avx512f", "fp32"), ("avx512f amx_bf16 amx_tile", "bf16"),
                                              ("avx512f avx512_bf16", "bf16"), ("", "fp32")])
-def test_auto_precision_follows_the_cpu_flags(tmp_path, flags, precision):
+def test_auto_precision_follows_the_cpu_flags(tmp_path, flags, precision, monkeypatch):
+    monkeypatch.delenv("ONEDNN_MAX_CPU_ISA", raising=False)
     cpu = cpuinfo(tmp_path, flags)
     assert cpu.model == "Test CPU @ 2.00GHz" and ("avx512f" in cpu.flags) == ("avx512f" in flags)
     assert hw.resolve_precision("auto", "cpu", cpu) == precision
     assert hw.resolve_precision("fp32", "cpu", cpu) == "fp32"  # an explicit value always wins
     assert hw.resolve_precision("bf16", "cpu", cpu) == "bf16"
+
+
+def test_a_onednn_cap_below_bf16_means_fp32(tmp_path, monkeypatch):
+    cpu = cpuinfo(tmp_path, "avx512f amx_bf16 avx512_bf16")
+    monkeypatch.setenv("ONEDNN_MAX_CPU_ISA", "AVX512_CORE")  # AMX and AVX512-BF16 out of oneDNN's reach
+    assert hw.resolve_precision("auto", "cpu", cpu) == "fp32"
+    monkeypatch.setenv("ONEDNN_MAX_CPU_ISA", "AVX512_CORE_AMX")
+    assert hw.resolve_precision("auto", "cpu", cpu) == "bf16"
 
 
 def test_cpu_description_names_the_flags_benchmarks_need(tmp_path):

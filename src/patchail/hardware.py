@@ -13,6 +13,8 @@ from pathlib import Path
 
 #: CPU flags (as in /proc/cpuinfo) of native bf16 matrix instructions.
 BF16_CPU_FLAGS = ("amx_bf16", "avx512_bf16")
+#: ``ONEDNN_MAX_CPU_ISA`` caps under which oneDNN has no native bf16 (it then emulates it).
+NO_BF16_ISA_CAPS = ("SSE41", "AVX", "AVX2", "AVX2_VNNI", "AVX2_VNNI_2", "AVX512_CORE", "AVX512_CORE_VNNI")
 
 
 @dataclass(frozen=True)
@@ -22,7 +24,10 @@ class CPUInfo:
 
     @property
     def fast_bf16(self) -> bool:
-        return any(f in self.flags for f in BF16_CPU_FLAGS)
+        """Native bf16 matrix units that oneDNN may use: the flags, unless ``ONEDNN_MAX_CPU_ISA``
+        (or ``DNNL_MAX_CPU_ISA``) caps it below them, as when measuring a CPU without them."""
+        cap = (os.environ.get("ONEDNN_MAX_CPU_ISA") or os.environ.get("DNNL_MAX_CPU_ISA") or "").upper()
+        return cap not in NO_BF16_ISA_CAPS and any(f in self.flags for f in BF16_CPU_FLAGS)
 
     def describe(self) -> str:
         """``model (AVX-512 yes, AMX-BF16 no, AVX512-BF16 no)``: what every benchmark names."""
