@@ -244,9 +244,9 @@ def counters(out):
 
 def test_imitation_resumes_exactly_after_sigkill(tmp_path):
     a, b = tmp_path / "a", tmp_path / "b"
-    train(a, "patchail", frames=3000)
+    train(a, "patchail", frames=2000)
     cmd = PATCHAIL + ["train", "--method", "patchail", "--task", "cartpole_swingup", "--preset", "smoke",
-                      "--frames", "3000", "--out", str(b), "--no-progress", "--set", "exploration_steps=200",
+                      "--frames", "2000", "--out", str(b), "--no-progress", "--set", "exploration_steps=200",
                       "--set", "eval_every_frames=600"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             env={**os.environ, "OMP_NUM_THREADS": "1"})
@@ -256,8 +256,8 @@ def test_imitation_resumes_exactly_after_sigkill(tmp_path):
         assert time.time() < deadline
         time.sleep(0.2)
     os.kill(proc.pid, signal.SIGKILL)
-    proc.wait()
-    train(b, "patchail", frames=3000)
+    assert proc.wait() == -signal.SIGKILL  # killed mid-run, after its first checkpoint
+    train(b, "patchail", frames=2000)
     assert counters(a) == counters(b)
     import csv
 
