@@ -1,8 +1,7 @@
 #!/usr/bin/env bash
 # Set up a fresh machine and run the main job: PatchAIL on cartpole_swingup from the bundled
-# 10 expert demonstrations, `cpu` preset (200K frames: about 80 minutes on 2 cores with AMX-BF16, about 2.4x
-# that without; README). Extra arguments go to
-# `patchail train`. Run it again to resume.
+# 10 expert demonstrations, `cpu` preset, 200K frames (the README says how long it takes, with and
+# without AMX-BF16). Extra arguments go to `patchail train`. Run it again to resume.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh

@@ -1,5 +1,6 @@
 """The imitation learners: discriminator step, reward relabelling, BC, and real runs of every method."""
 
+import csv
 import json
 import os
 import signal
@@ -219,8 +220,6 @@ def test_every_method_runs_end_to_end(method, tmp_path):
         assert (rewards[:added] <= 0).all() and (rewards[:added] < 0).any()
     else:
         assert not np.any(rewards)
-    import csv
-
     evals = list(csv.DictReader(open(tmp_path / method / "eval.csv")))
     assert [int(r["frame"]) for r in evals] == [0, 600, 1200]
     train_rows = list(csv.DictReader(open(tmp_path / method / "train.csv")))
@@ -251,7 +250,8 @@ def test_imitation_resumes_exactly_after_sigkill(tmp_path):
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             env={**os.environ, "OMP_NUM_THREADS": "1"})
     deadline = time.time() + 300
-    while not (b / "checkpoint.pt").exists() or counters(b)[1] < 1000:
+    while not (b / "checkpoint.pt").exists() or counters(b)[1] < 1000 or \
+            max(int(r["frame"]) for r in csv.DictReader(open(b / "train.csv"))) <= 1000:  # steps past it written
         assert proc.poll() is None, "run ended before it could be killed"
         assert time.time() < deadline
         time.sleep(0.2)
@@ -259,8 +259,6 @@ def test_imitation_resumes_exactly_after_sigkill(tmp_path):
     assert proc.wait() == -signal.SIGKILL  # killed mid-run, after its first checkpoint
     train(b, "patchail", frames=2000)
     assert counters(a) == counters(b)
-    import csv
-
     ra = [r["return"] for r in csv.DictReader(open(a / "eval.csv"))]
     rb = [r["return"] for r in csv.DictReader(open(b / "eval.csv"))]
     assert ra == rb  # discriminator, its optimizer and the expert sampler were restored too

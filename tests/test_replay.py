@@ -178,11 +178,14 @@ def test_on_disk_state_is_small_and_resume_drops_later_steps(tmp_path):
     fill([a], [(20, False)], rng)  # steps after the checkpoint, then a crash
     b = ReplayBuffer(40, (3, 8, 8), 2, seed=99, storage=storage, chunk_steps=8)
     b.load_state_dict(state)
-    assert b._added == state["added"] and b.sample_indices(8).max() < state["added"]
+    assert b._added == state["added"]
     got = b.gather(held)
-    for k, v in expected._asdict().items():
-        if v is not None and k not in ("reward", "discount", "next_obs"):  # the open episode went on in `a`
+    for k, v in expected._asdict().items():  # every field, n-step targets included: no later step leaks in
+        if v is not None:
             assert torch.equal(v, getattr(got, k)), k
+    # new steps overwrite the dropped ones
+    b.add_first(np.full((9, 8, 8), 201, np.uint8))
+    assert (b.frames(np.array([state["added"]])) == 201).all()
     assert max(int(p.name[-12:-4]) for p in storage.glob("frames_*.npy")) == (state["added"] - 1) // 8
 
 

@@ -134,10 +134,11 @@ def test_rot_trains_end_to_end_and_resumes_exactly_after_sigkill(tmp_path):
     killed = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                               env={**os.environ, "OMP_NUM_THREADS": "1"})
     deadline = time.time() + 300
-    while not (b / "checkpoint.pt").exists():
+    # killed once the run is past its first checkpoint (frame 1000): train.csv has a row beyond it
+    while not (b / "train.csv").exists() or max(int(r["frame"]) for r in csv.DictReader(open(b / "train.csv"))) <= 1000:
         assert killed.poll() is None and time.time() < deadline, "run ended before it could be killed"
         time.sleep(0.2)
-    time.sleep(1.0)  # into the second episode, past the checkpoint
+    assert (b / "checkpoint.pt").exists()
     os.kill(killed.pid, signal.SIGKILL)
     assert killed.wait() == -signal.SIGKILL  # killed mid-run, not after it finished
     run(b)

@@ -97,7 +97,8 @@ class Config:
     similarity: SimilarityMode = _f("mean", "PatchAIL-W/B similarity: mean (Eq. 7) or nearest (Eq. 6)", flag="similarity",
                                     grid="similarity")
     sim_lambda: float = _f(1.3, "lambda of PatchAIL-W (Eq. 9) / PatchAIL-B (Eq. 10); method default if unset")
-    reward_scale: float = _f(1.0, "multiplies the imitation reward (0.5 for patchail-b by default)")
+    reward_scale: float = _f(1.0, "multiplies the imitation reward (patchail-b: its discriminator term only, 0.5 by "
+                                   "default)")
     feature_target_every_steps: int = _f(20_000, "shared-enc: agent steps between copies of the critic encoder "
                                                  "into the discriminator's feature processor (0: live encoder)")
     # the bc-augmented grid: the appendix's comparison, every method from 1 demo, BC annealed from 1

@@ -187,6 +187,15 @@ class IndependentEncoderAIL(EncoderAIL):
 
 
 # ---------------------------------------------------------------------- behaviour cloning
+def bc_step(learner, optimizer: torch.optim.Optimizer, expert) -> torch.Tensor:
+    """One behaviour-cloning step of the learner's encoder and actor on an expert batch; the loss."""
+    loss = learner.bc_loss(expert.obs, expert.action, train_encoder=True)
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    optimizer.step()
+    return loss.detach()
+
+
 class BehaviourCloning(ImitationAgent):
     """BC from pixels: the learner's encoder and actor regress the expert's actions, offline.
 
@@ -207,19 +216,15 @@ class BehaviourCloning(ImitationAgent):
         self.bc_opt = adam(self.learner.policy_parameters(), cfg.lr)
 
     def update(self, batch: ImitationBatch, step: int) -> dict[str, torch.Tensor]:
-        expert = batch.expert.to(self.device)
-        loss = self.learner.bc_loss(expert.obs, expert.action, train_encoder=True)
-        self.bc_opt.zero_grad(set_to_none=True)
-        loss.backward()
-        self.bc_opt.step()
-        return {"train/bc_loss": loss.detach()}
+        return {"train/bc_loss": bc_step(self.learner, self.bc_opt, batch.expert.to(self.device))}
 
     def state_dict(self) -> dict:
         return {**super().state_dict(), "bc_opt": self.bc_opt.state_dict()}
 
     def load_state_dict(self, state: dict) -> None:
         super().load_state_dict(state)
-        self.bc_opt.load_state_dict(state["bc_opt"])
+        # checkpoints written before BC had an optimizer of its own kept it as the actor's
+        self.bc_opt.load_state_dict(state["bc_opt"] if "bc_opt" in state else state["actor_opt"])
 
 
 # ---------------------------------------------------------------------- ROT
@@ -259,12 +264,7 @@ class ROT(ImitationAgent):
     def pretrain(self, sample_expert, steps: int) -> list[float]:
         losses = []
         for _ in range(steps):
-            expert = sample_expert(self.cfg.batch_size).to(self.device)
-            loss = self.learner.bc_loss(expert.obs, expert.action, train_encoder=True)
-            self.bc_opt.zero_grad(set_to_none=True)
-            loss.backward()
-            self.bc_opt.step()
-            losses.append(loss.detach())
+            losses.append(bc_step(self.learner, self.bc_opt, sample_expert(self.cfg.batch_size).to(self.device)))
             self.pretrained_steps += 1
         return [float(v) for v in losses]
 
@@ -291,7 +291,8 @@ class ROT(ImitationAgent):
 
         metrics.update(self.learner.update_on_rewards(agent, agent.reward, step, actor_extra=q_filtered_bc))
         metrics["train/batch_reward"] = agent.reward.mean()
-        metrics["rot/reward_scale"] = torch.tensor(self.ot_scale)
+        if not math.isnan(self.ot_scale):  # unset until the first episode ends (no update runs before)
+            metrics["rot/reward_scale"] = torch.tensor(self.ot_scale)
         return metrics
 
     def state_dict(self) -> dict:

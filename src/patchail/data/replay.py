@@ -72,7 +72,10 @@ class _ChunkedArray:
             else:
                 if not self.path(c).exists():
                     raise ReplayStorageError(f"{self.path(c)}: replay file missing")
-                arr = np.load(self.path(c), mmap_mode="r+")
+                try:
+                    arr = np.load(self.path(c), mmap_mode="r+")
+                except (OSError, ValueError) as exc:
+                    raise ReplayStorageError(f"{self.path(c)}: unreadable replay file ({exc})") from None
                 if arr.shape != shape or arr.dtype != self.dtype:
                     raise ReplayStorageError(f"{self.path(c)}: holds {arr.shape} {arr.dtype}, expected "
                                              f"{shape} {self.dtype}")
@@ -242,10 +245,15 @@ class ReplayBuffer:
         """Memory of one stored step (frame + action + reward + flags + episode index)."""
         return float(sum(arr.nbytes_per_step() for arr in self._fields.values()))
 
+    def _sample_range(self) -> tuple[int, int]:
+        """``[lo, hi)`` of the step indices :meth:`sample_indices` draws from."""
+        hi = self._current_start - 1 if not self.sample_open_episode and self._open else self._added - 1
+        return self.oldest, hi  # without finished episodes only: the open one is left out
+
     def can_sample(self) -> bool:
         """Whether :meth:`sample` has a transition to draw from."""
-        hi = self._current_start - 1 if not self.sample_open_episode and self._open else self._added - 1
-        return hi > self.oldest
+        lo, hi = self._sample_range()
+        return hi > lo
 
     def current_episode(self) -> np.ndarray:
         """Absolute indices of the steps of the newest episode (running or just ended)."""
@@ -283,9 +291,7 @@ class ReplayBuffer:
 
     def sample_indices(self, batch_size: int) -> np.ndarray:
         """Uniformly sample absolute step indices that have a next step (rejection sampling)."""
-        lo, hi = self.oldest, self._added - 1
-        if not self.sample_open_episode and self._open:
-            hi = self._current_start - 1  # only finished episodes
+        lo, hi = self._sample_range()
         if hi <= lo:
             raise RuntimeError("the replay buffer holds no complete transition yet")
         idx = self.rng.integers(lo, hi, size=batch_size)

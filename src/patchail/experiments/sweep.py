@@ -22,7 +22,7 @@ from typing import Any, Callable
 
 from patchail.config import grids
 from patchail.errors import PatchailError
-from patchail.io import atomic_write_bytes
+from patchail.io import atomic_write_json
 
 #: Ablation grids of the paper, by name: each is a list of config overrides (one run set each),
 #: declared on the config fields they vary (:func:`patchail.config.grids`).
@@ -186,8 +186,7 @@ def _alive(pid: int) -> bool:
 
 
 def _write_status(run_dir: Path, **fields: Any) -> None:
-    text = json.dumps(fields, indent=2).encode()
-    atomic_write_bytes(run_dir / "status.json", text)
+    atomic_write_json(run_dir / "status.json", fields)
 
 
 def execute(spec: RunSpec, results: Path, threads: int, gpu: str | None = None) -> dict[str, Any]:
@@ -284,9 +283,8 @@ def run_sweep(runs: list[RunSpec], results: str | Path, backend: str = "local", 
                          "of torch")
     results = Path(results)
     results.mkdir(parents=True, exist_ok=True)
-    manifest = json.dumps({"runs": [{"name": r.name, "command": r.command(results / r.name)} for r in runs]},
-                          indent=2).encode()
-    atomic_write_bytes(results / "sweep.json", manifest)
+    atomic_write_json(results / "sweep.json",
+                      {"runs": [{"name": r.name, "command": r.command(results / r.name)} for r in runs]})
     outcome = SweepResult()
     todo = []
     for r in runs:

@@ -28,7 +28,7 @@ import torch
 from patchail.errors import PatchailError
 from patchail.explain.maps import GRADCAM_LABELS, attention_weighted, grad_cam, pixel_reward_map, spatial_attention
 from patchail.rewards import reward_from_logits
-from patchail.io import atomic_write_bytes
+from patchail.io import atomic_write_bytes, atomic_write_json
 from patchail.training.checkpoint import CHECKPOINT_NAME, load_checkpoint
 
 SAMPLE_KINDS = ("expert", "agent", "random")
@@ -360,6 +360,5 @@ def explain_run(run_dir: str | Path, out: str | Path | None = None, demos: str |
         atomic_write_bytes(out / name, data)
     page = html_page(cfg, files, captions, summary)
     atomic_write_bytes(out / "index.html", page)
-    text = json.dumps(summary, indent=2).encode()
-    atomic_write_bytes(out / "summary.json", text)
+    atomic_write_json(out / "summary.json", summary)
     return summary

@@ -110,10 +110,6 @@ class PatchDiscriminator(nn.Module):
         h = scaled_first_conv(self.net[0], x.contiguous(memory_format=torch.channels_last))
         return self.net[1:](h).squeeze(1)
 
-    def feature_maps(self, x: torch.Tensor) -> list[torch.Tensor]:
-        """Activations after each LeakyReLU, for attention maps."""
-        return self.maps_and_logits(x)[0]
-
     def maps_and_logits(self, x: torch.Tensor) -> tuple[list[torch.Tensor], torch.Tensor]:
         """The activations after each LeakyReLU and the patch logits ``(B, P, P)`` of one forward
         pass, the logits computed from those activations (so GradCAM can differentiate them)."""

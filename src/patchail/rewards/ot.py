@@ -9,6 +9,8 @@ against the closest of several expert trajectories.
 
 from __future__ import annotations
 
+import math
+
 import torch
 import torch.nn.functional as F
 
@@ -25,9 +27,9 @@ def sinkhorn_plan(cost: torch.Tensor, eps: float = 0.05, iters: int = 100) -> to
     column marginals are exact after the last update, the row marginals converge with ``iters``."""
     n, m = cost.shape
     c = cost.double()
-    log_a = torch.full((n,), -torch.log(torch.tensor(float(n), dtype=c.dtype)).item(), dtype=c.dtype)
-    log_b = torch.full((m,), -torch.log(torch.tensor(float(m), dtype=c.dtype)).item(), dtype=c.dtype)
-    f, g = torch.zeros(n, dtype=c.dtype), torch.zeros(m, dtype=c.dtype)
+    like = {"dtype": c.dtype, "device": c.device}
+    log_a, log_b = torch.full((n,), -math.log(n), **like), torch.full((m,), -math.log(m), **like)
+    f, g = torch.zeros(n, **like), torch.zeros(m, **like)
     for _ in range(iters):
         f = eps * (log_a - torch.logsumexp((g[None, :] - c) / eps, dim=1))
         g = eps * (log_b - torch.logsumexp((f[:, None] - c) / eps, dim=0))

@@ -77,8 +77,9 @@ class ImitationTrainer(Trainer):
         cfg = self.cfg
         if not self.agent.learns_online:  # offline (BC): expert transitions alone
             return ImitationBatch(None, self.expert.sample(cfg.batch_size))
-        # the one-step pairs of each return only where a discriminator relabels them
-        return ImitationBatch(self.replay.sample(cfg.batch_size, pairs=self.agent.has_discriminator),
+        if not self.agent.has_discriminator:  # ROT: its BC term takes a learner-sized expert batch
+            return ImitationBatch(self.replay.sample(cfg.batch_size), self.expert.sample(cfg.batch_size))
+        return ImitationBatch(self.replay.sample(cfg.batch_size, pairs=True),
                               self.expert.sample(cfg.disc_batch_size, next_obs_1=True))
 
     def state_dict(self) -> dict[str, Any]:

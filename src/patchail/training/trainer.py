@@ -101,7 +101,8 @@ def nonfinite_module(agent) -> str | None:
 
 def largest_weight(agent) -> tuple[str, float]:
     """``(module name, largest |parameter|)`` over ``agent.modules()``: where weights blew up."""
-    sizes = {name: max(float(p.detach().abs().max()) for p in m.parameters()) for name, m in agent.modules().items()}
+    sizes = {name: max((float(p.detach().abs().max()) for p in m.parameters()), default=0.0)
+             for name, m in agent.modules().items()}
     name = max(sizes, key=sizes.get)
     return name, sizes[name]
 
@@ -109,9 +110,9 @@ def largest_weight(agent) -> tuple[str, float]:
 class Trainer:
     """Owns the loop of one run. ``Trainer(cfg, out).run()`` trains (or resumes) to ``cfg.frames``.
 
-    One agent step of :meth:`run` is :meth:`act`, :meth:`env_step` (into replay), :meth:`train_step`
-    (an update every ``update_every_steps``), then the periodic events (:meth:`log`,
-    :meth:`evaluate`, and at an episode's end :meth:`save`), each due by :func:`next_due`.
+    One :meth:`agent_step` of :meth:`run` is :meth:`act`, the environment step into replay,
+    :meth:`train_step` (an update every ``update_every_steps``), then the periodic events
+    (:meth:`log`, :meth:`evaluate`, and at an episode's end :meth:`save`), each due by :func:`next_due`.
     Subclasses change :meth:`make_agent`, :meth:`sample_batch` and :meth:`stored_reward`.
     """
 
@@ -377,8 +378,10 @@ class Trainer:
         timed_out = self.c.frame > s.start_frame and self.out_of_time()
         if timed_out and self.c.last_eval_frame != self.c.frame:
             self.evaluate()
-        # the loop ended mid-episode (a budget or the stop return), or an episode end's evaluation
-        # reached the stop return between checkpoints
+        if s.obs is not None:  # the loop ended mid-episode (a budget or the stop return): end it as a
+            self.replay.end_episode()  # resume will (a new episode starts there), rewards included
+            self.episode_ended()
+        # ... or an episode end's evaluation reached the stop return between checkpoints
         if s.obs is not None or timed_out or (self.c.frame > s.start_frame and self.reached_stop_return()):
             self.save()
 
