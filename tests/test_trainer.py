@@ -89,6 +89,11 @@ def test_resume_after_sigkill_matches_uninterrupted(finished_run, tmp_path):
     assert [r["frame"] for r in a] == [r["frame"] for r in b]  # no duplicated or lost rows
     # the restored networks, replay and RNG states make the continuation exact
     assert [r["return"] for r in a] == [r["return"] for r in b]
+    # and train.csv's rows too: the metrics averaged since the last row, the last episode's return
+    timing = ("fps", "elapsed_s")
+    ta, tb = read_csv(finished_run / "train.csv"), read_csv(out / "train.csv")
+    assert [{k: v for k, v in r.items() if k not in timing} for r in ta] == \
+        [{k: v for k, v in r.items() if k not in timing} for r in tb]
 
 
 def test_other_config_in_same_out_is_refused(finished_run):

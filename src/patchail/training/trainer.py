@@ -148,6 +148,7 @@ class Trainer:
         self._purge_step: int | None = None  # on resume: drop TensorBoard events newer than the checkpoint
         self._metric_sums: dict[str, torch.Tensor] = {}
         self._metric_count = 0
+        self._last_return = float("nan")  # return of the last finished episode (train.csv's episode_return)
         self._kept_frame: int | None = None  # frame of the checkpoint on disk, for divergence messages
         write_config(self.cfg, self.out)  # only once everything was built from it
 
@@ -182,6 +183,9 @@ class Trainer:
             "replay": self.replay.state_dict(),
             "rng": self.rng.bit_generator.state,
             "env_rng": self.env.get_rng_state(),
+            # what the next train.csv row averages, so a resumed run writes the same rows
+            "log": {"metric_sums": {k: v.cpu() for k, v in self._metric_sums.items()},
+                    "metric_count": self._metric_count, "last_return": self._last_return},
         }
 
     def load_extra_state(self, state: dict[str, Any]) -> None:
@@ -219,6 +223,10 @@ class Trainer:
         self.env.set_rng_state(state["env_rng"])
         self.load_extra_state(state)
         self.c = Counters(**state["counters"])
+        log = state.get("log", {})
+        self._metric_sums = {k: v.to(self.agent.device) for k, v in log.get("metric_sums", {}).items()}
+        self._metric_count = int(log.get("metric_count", 0))
+        self._last_return = float(log.get("last_return", float("nan")))
         self._kept_frame = self.c.frame
         self.train_log.truncate_after(self.c.frame)
         self.eval_log.truncate_after(self.c.frame)
@@ -356,14 +364,14 @@ class Trainer:
         now = time.perf_counter()
         self.c.elapsed = s.elapsed_base + now - s.start
         if self.c.frame >= self.c.next_log:
-            self.log((self.c.frame - s.log_frame) / max(now - s.log_t, 1e-9), s.last_return)
+            self.log((self.c.frame - s.log_frame) / max(now - s.log_t, 1e-9), self._last_return)
             s.log_t, s.log_frame = now, self.c.frame
             self.c.next_log = next_due(self.c.frame, cfg.log_every_frames)
         if self.c.frame >= self.c.next_eval or self.c.frame >= cfg.frames:
             self.evaluate()  # before any checkpoint at this frame, so a resume never repeats it
         if terminated or truncated:
             self.c.episode += 1
-            s.last_return, s.obs = s.episode_return, None
+            self._last_return, s.obs = s.episode_return, None
             self.replay.end_episode()
             self.episode_ended()
             if self.c.frame >= self.c.next_checkpoint or self.c.frame >= cfg.frames:
@@ -414,7 +422,6 @@ class _Session:
     log_frame: int = 0
     obs: np.ndarray | None = None
     episode_return: float = 0.0
-    last_return: float = float("nan")
 
     def __post_init__(self) -> None:
         self.log_t, self.log_frame = self.start, self.start_frame
