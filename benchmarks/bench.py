@@ -54,6 +54,21 @@ def env_fps(task: str, fast: bool, steps: int) -> float:
     return fps
 
 
+def atari_steps_per_s(task: str, steps: int) -> float:
+    """Agent steps per second of an Atari environment (4 emulator frames each, resize included)."""
+    from patchail.envs import make_env
+
+    env = make_env(task, seed=0)
+    env.reset()
+    rng = np.random.default_rng(0)
+    t = time.perf_counter()
+    for _ in range(steps):
+        _, _, term, trunc, _ = env.step(int(rng.integers(env.action_space.n)))
+        if term or trunc:
+            env.reset()
+    return steps / (time.perf_counter() - t)
+
+
 def update_ms(preset: str, bs: int, precision: str, reps: int) -> float:
     from patchail.agents import DrQV2Agent
     from patchail.config import make_config
@@ -168,7 +183,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer repetitions and tasks")
     parser.add_argument("--json", help="also write the results to this JSON file")
-    parser.add_argument("--only", choices=["all", "foundation", "patchail", "experts", "layout"], default="all",
+    parser.add_argument("--only", choices=["all", "foundation", "patchail", "experts", "layout", "atari"], default="all",
                         help="foundation: envs, DrQ-v2, replay; patchail: the imitation update; "
                              "experts: the state DDPG update; layout: the encoder's memory layout")
     args = parser.parse_args()
@@ -184,6 +199,13 @@ def main() -> None:
 
     from patchail.envs import PAPER_TASKS
 
+    if args.only in ("all", "atari"):
+        for task in ("freeway", "boxing", "pong", "krull"):
+            put(f"Atari agent steps/s {task} (4 emulator frames, max-pool, 84x84 box resize, 1 thread)",
+                atari_steps_per_s(task, 500 if args.quick else 2000), "{:.0f}")
+    if args.only == "atari":
+        rows_out(rows, args, results)
+        return
     if args.only in ("all", "layout"):
         for precision in ("fp32", "bf16"):
             times: dict[str, float] = {}
