@@ -241,7 +241,7 @@ def test_patch_discriminator_tells_expert_from_random_frames(tmp_path):
         b = expert.sample(n, next_obs_1=True)
         return torch.cat([b.obs, b.next_obs_1], dim=1)
 
-    disc = PatchDiscriminator(18, kernel_size=4)
+    disc = PatchDiscriminator(18, kernel_size=4, channels=(16, 32, 64))  # half width: a quarter of the compute
     opt = torch.optim.Adam(disc.parameters(), lr=3e-4)
     bce = []
     for step in range(300):
