@@ -87,9 +87,9 @@ def run_header(preset: str, cfg) -> list[str]:
 
 def _run(trainer_cls, cfg, out: Path | None, kind: str, progress: bool, preset: str) -> tuple[Path, dict]:
     """Train ``cfg`` with ``trainer_cls`` into ``out`` (default ``runs/<kind>/<task>/seed<S>``)."""
-    from patchail.envs import split_task
+    from patchail.envs import check_task
 
-    split_task(cfg.task)  # unknown task: one line listing the known ones
+    check_task(cfg.task)  # unknown task: one line listing the known ones
     out = out or Path("runs") / kind / cfg.task / f"seed{cfg.seed}"
     trainer = trainer_cls(cfg, out, progress=progress)
     print("\n".join(run_header(preset, trainer.cfg)), flush=True)

@@ -341,6 +341,31 @@ def _state_expert() -> Config:
 
 PRESETS = {"paper": _paper, "cpu": _cpu, "smoke": _smoke, "state-expert": _state_expert}
 
+#: The paper's Atari games; any other ale-py game is ``atari/<Game>``.
+ATARI_TASKS = ("freeway", "boxing", "pong", "krull")
+
+
+def is_atari_task(task: str) -> bool:
+    return task in ATARI_TASKS or task.startswith("atari/")
+
+
+#: How each preset changes for an Atari task (Dueling DQN; docs/presets.md): 4 grayscale frames
+#: of 84 px, 4 emulator frames per agent step, the authors' Atari configuration in ``paper``.
+ATARI_PRESET_CHANGES: dict[str, dict[str, Any]] = {
+    "paper": {"frame_stack": 4, "action_repeat": 4, "image_size": 84, "fast_render": False, "frames": 10_000_000,
+              "replay_capacity": 1_000_000, "batch_size": 256, "disc_batch_size": 128, "hidden_dim": 256,
+              "lr": 1e-4, "disc_lr": 1e-4, "critic_tau": 0.01, "update_every_steps": 2, "nstep": 3,
+              "std_schedule": "linear(1.0,0.01,250000)", "exploration_steps": 5_000,
+              "eval_every_frames": 40_000, "eval_episodes": 10, "gp_form": "two-sided", "gp_output": "sum"},
+    "cpu": {"frame_stack": 4, "action_repeat": 4, "image_size": 84, "fast_render": False, "frames": 400_000,
+            "replay_capacity": 100_000, "batch_size": 32, "disc_batch_size": 32, "hidden_dim": 256,
+            "lr": 1e-4, "disc_lr": 1e-4, "update_every_steps": 4, "std_schedule": "linear(1.0,0.01,50000)",
+            "exploration_steps": 2_000, "eval_every_frames": 40_000, "eval_episodes": 3},
+    "smoke": {"frame_stack": 4, "action_repeat": 4, "image_size": 84, "fast_render": False,
+              "frames": 4_000, "std_schedule": "linear(1.0,0.05,500)", "exploration_steps": 100,
+              "eval_every_frames": 4_000, "checkpoint_every_frames": 1_000},
+}
+
 
 def coerce(key: str, raw: str) -> Any:
     """Parse ``raw`` (a string from the command line) into the type of field ``key``."""
@@ -380,6 +405,8 @@ def make_config(preset: str = "paper", **overrides: Any) -> Config:
         if key not in names:
             raise ConfigError(f"unknown config key {key!r}; known keys: {', '.join(sorted(names))}")
     overrides = {k: v for k, v in overrides.items() if v is not None}
+    if is_atari_task(overrides.get("task", base.task)):  # Dueling DQN on 4 grayscale frames
+        base = base.replace(**ATARI_PRESET_CHANGES.get(preset, ATARI_PRESET_CHANGES["paper"]))
     method = overrides.get("method", base.method)
     from patchail.agents.registry import is_imitation, method_class
 

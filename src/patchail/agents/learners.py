@@ -11,16 +11,17 @@ The second axis of the imitation core, independent of the method: any method of
 
 from __future__ import annotations
 
+from patchail.agents.dqn import DuelingDQNAgent
 from patchail.agents.drqv2 import DrQV2Agent
-from patchail.config import Config
+from patchail.config import Config, is_atari_task
 
 #: Learners by name.
-LEARNERS = {"drqv2": DrQV2Agent}
+LEARNERS = {"drqv2": DrQV2Agent, "dqn": DuelingDQNAgent}
 
 
 def learner_name(cfg: Config) -> str:
-    """The base learner of a run: DrQ-v2 for the continuous-control tasks (the only domain so far)."""
-    return "drqv2"
+    """The base learner of a run: Dueling DQN for the Atari games, DrQ-v2 for continuous control."""
+    return "dqn" if is_atari_task(cfg.task) else "drqv2"
 
 
 def make_learner(obs_shape: tuple[int, ...], action_dim: int, cfg: Config, with_critic: bool = True) -> DrQV2Agent:

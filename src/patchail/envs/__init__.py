@@ -13,9 +13,12 @@ from patchail.envs.dmc import (
     make_env,
     split_task,
 )
+from patchail.envs.atari import AtariEnv, check_task
 from patchail.envs.rendering import RenderingUnavailableError, ensure_gl_backend
 
 __all__ = [
+    "AtariEnv",
+    "check_task",
     "DEFAULT_CAMERA",
     "PAPER_TASKS",
     "DMCEnv",

@@ -23,8 +23,10 @@ from gymnasium import spaces
 
 from patchail.envs.dmc import UnknownTaskError
 
+from patchail.config import ATARI_TASKS, is_atari_task
+
 #: The paper's four games (its appendix), by task name.
-ATARI_GAMES: dict[str, str] = {"freeway": "freeway", "boxing": "boxing", "pong": "pong", "krull": "krull"}
+ATARI_GAMES: dict[str, str] = {task: task for task in ATARI_TASKS}
 #: Other ale-py games are ``atari/<Game>`` (e.g. ``atari/Breakout``).
 ATARI_PREFIX = "atari/"
 
@@ -43,8 +45,14 @@ def atari_rom(task: str) -> str:
     return next(v for k, v in available.items() if k.replace("_", "") == game.lower().replace("_", ""))
 
 
-def is_atari(task: str) -> bool:
-    return task in ATARI_GAMES or task.startswith(ATARI_PREFIX)
+def check_task(task: str) -> None:
+    """A one-line :class:`UnknownTaskError` unless ``task`` is a DMC task or an Atari game."""
+    if is_atari_task(task):
+        atari_rom(task)
+    else:
+        from patchail.envs.dmc import split_task
+
+        split_task(task)
 
 
 class AtariEnv:

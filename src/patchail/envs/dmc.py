@@ -260,9 +260,10 @@ def make_env(
     """Build an environment for ``task``: a DMC task (:class:`DMCEnv`), or an Atari game (``freeway``,
     ``boxing``, ``pong``, ``krull``, ``atari/<Game>``: :class:`~patchail.envs.atari.AtariEnv` with the
     paper's protocol, to which the DMC arguments do not apply)."""
-    from patchail.envs.atari import AtariEnv, is_atari
+    from patchail.config import is_atari_task
+    from patchail.envs.atari import AtariEnv
 
-    if is_atari(task):
+    if is_atari_task(task):
         return AtariEnv(task, seed=seed)
     return DMCEnv(task, seed=seed, action_repeat=action_repeat, frame_stack=frame_stack,
                   image_size=image_size, camera=camera, fast_render=fast_render, obs_type=obs_type)

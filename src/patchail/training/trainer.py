@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from gymnasium import spaces
 
 from patchail.agents import make_agent
 from patchail.config import Config, ConfigError, config_from_dict, saved_defaults
@@ -131,12 +132,15 @@ class Trainer:
         self.env = make_env(cfg.task, seed=cfg.seed, **env_kwargs)
         self.eval_env = make_env(cfg.task, seed=cfg.seed + 10_000, **env_kwargs)
         obs_shape = self.env.observation_space.shape
-        self.action_dim = self.env.action_space.shape[0]
+        # continuous: actions in [-1, 1]^A; discrete (Atari): n actions, stored as an index
+        self.discrete = isinstance(self.env.action_space, spaces.Discrete)
+        self.action_dim = int(self.env.action_space.n) if self.discrete else self.env.action_space.shape[0]
         self.agent = self.make_agent(obs_shape)
         stack = self.env.frame_stack
         frame_shape = (obs_shape[0] // stack, *obs_shape[1:])
         # frames in memory-mapped files of the run directory: a checkpoint holds only counters
-        self.replay = ReplayBuffer(cfg.replay_capacity, frame_shape, self.action_dim, frame_stack=stack,
+        self.replay = ReplayBuffer(cfg.replay_capacity, frame_shape, 1 if self.discrete else self.action_dim,
+                                   frame_stack=stack,
                                    nstep=cfg.nstep, gamma=cfg.gamma, seed=cfg.seed + 1,
                                    dtype=self.env.observation_space.dtype, storage=self.out / REPLAY_DIR,
                                    sample_open_episode=not getattr(self.agent, "rewards_at_episode_end", False))
@@ -271,6 +275,8 @@ class Trainer:
     def act(self, obs: np.ndarray, eval_mode: bool) -> np.ndarray:
         """The agent's action (uniform random during exploration); a non-finite one stops the run."""
         if not eval_mode and self.c.step < self.cfg.exploration_steps:
+            if self.discrete:
+                return np.asarray(self.rng.integers(self.action_dim))
             return self.rng.uniform(-1.0, 1.0, self.action_dim).astype(np.float32)
         action = self.agent.act(obs, self.c.step, eval_mode=eval_mode)
         if not np.isfinite(action).all():
