@@ -65,7 +65,8 @@ class Config:
     hidden_dim: int = _f(1024, "actor/critic MLP width")
     encoder_channels: int = _f(32, "channels of each encoder conv layer")
     critic_tau: float = _f(0.01, "soft-update rate of the target critic")
-    std_schedule: str = _f("linear(1.0,0.1,500000)", "exploration std: a float or linear(init,final,agent_steps)")
+    std_schedule: str = _f("linear(1.0,0.1,500000)", "exploration std (DrQ-v2) or epsilon (Dueling DQN): a float or "
+                                                          "linear(init,final,agent_steps)")
     std_clip: float = _f(0.3, "clip of the exploration noise in target/actor sampling")
     exploration_steps: int = _f(2000, "agent steps of uniform random actions at the start (counted in the budget)")
     update_every_steps: int = _f(2, "agent steps between updates")
