@@ -212,3 +212,18 @@ def test_an_old_in_checkpoint_replay_loads_into_files(tmp_path):
     for k, v in mem.gather(idx)._asdict().items():
         if v is not None:
             assert torch.equal(v, getattr(disk.gather(idx), k)), k
+
+
+def test_a_full_disk_is_one_clear_error(tmp_path, monkeypatch):
+    import errno
+    import os
+
+    from patchail.data.replay import ReplayStorageError
+
+    def full(fd, offset, length):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(os, "posix_fallocate", full)
+    buf = ReplayBuffer(40, (3, 8, 8), 2, storage=tmp_path / "r", chunk_steps=8)
+    with pytest.raises(ReplayStorageError, match="cannot reserve .* bytes for replay steps"):
+        buf.add_first(np.zeros((9, 8, 8), np.uint8))

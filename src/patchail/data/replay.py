@@ -26,6 +26,7 @@ files leave the disk only once a checkpoint no longer needs them (:meth:`committ
 
 from __future__ import annotations
 
+import os
 import re
 from pathlib import Path
 from typing import Any
@@ -69,6 +70,13 @@ class _ChunkedArray:
                 arr = np.zeros(shape, self.dtype)
             elif create and not self.path(c).exists():
                 arr = np.lib.format.open_memmap(self.path(c), mode="w+", dtype=self.dtype, shape=shape)
+                try:  # reserve the chunk's disk space now: a full disk is one error here, not a crash later
+                    if hasattr(os, "posix_fallocate"):
+                        with open(self.path(c), "r+b") as fh:
+                            os.posix_fallocate(fh.fileno(), 0, os.path.getsize(self.path(c)))
+                except OSError as exc:
+                    raise ReplayStorageError(f"{self.path(c)}: cannot reserve {os.path.getsize(self.path(c))} "
+                                             f"bytes for replay steps ({exc.strerror})") from None
             else:
                 if not self.path(c).exists():
                     raise ReplayStorageError(f"{self.path(c)}: replay file missing")
