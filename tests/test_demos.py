@@ -11,6 +11,7 @@ import pytest
 
 from patchail.demos import (DemoFormatError, Demos, RendererMismatchWarning, check_renderer, demo_replay,
                             load_demos, record_demos, save_demos)
+from patchail.config import is_atari_task
 from patchail.demos.bundled import bundled_demos_path
 from patchail.envs import make_env
 from patchail.envs.dmc import DEFAULT_CAMERA, PAPER_TASKS, split_task
@@ -158,12 +159,16 @@ def test_bundled_demos_match_docs():
         assert s["episodes"] == episodes, task
         assert s["return_mean"] == pytest.approx(mean, abs=0.05), task
         assert s["return_std"] == pytest.approx(std, abs=0.05), task
+        if is_atari_task(task):  # 4 emulator frames per agent step, games of their own length
+            assert s["kind"] == "atari" and all(f % 4 == 0 for f in s["frames_per_episode"]), task
+            continue
         assert s["frames_per_episode"] == [1000] * episodes, task
         assert s["camera"] == DEFAULT_CAMERA.get(split_task(task)[0], 0), task  # the camera the learner renders
     shipped = {p.stem for p in (ROOT / "src" / "patchail" / "assets" / "demos").glob("*.npz")}
     assert "cartpole_swingup" in documented
     assert documented == shipped, "every bundled demo file has exactly one row in docs/demos.md"
-    assert shipped == set(PAPER_TASKS), "the package ships demos for each of the paper's 7 DMC tasks"
+    assert {t for t in shipped if not is_atari_task(t)} == set(PAPER_TASKS), \
+        "the package ships demos for each of the paper's 7 DMC tasks"
 
 
 def test_cli_info_json_and_view(tmp_path):

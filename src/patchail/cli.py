@@ -216,7 +216,7 @@ def cmd_report(args) -> int:
 
 
 def cmd_config(args) -> int:
-    cfg = make_config(args.preset, method=args.method)
+    cfg = make_config(args.preset, method=args.method, task=args.task, **_parse_sets(args.set))
     docs = field_docs()
     for key, value in cfg.to_dict().items():
         print(f"{key:24s} {value!r:28s} {docs[key]}")
@@ -234,12 +234,39 @@ def _default_stop_return(task: str) -> float:
     return EXPERT_STOP_FRACTION * EXPERT[task][0] if task in EXPERT else 0.0
 
 
+def _atari_expert(args, out: Path) -> int:
+    """``patchail expert --task <game>``: the game's lookahead planner (no training)."""
+    from patchail.experts import write_expert_spec
+    from patchail.experts.atari import DEFAULT_PLANNERS, LookaheadPlanner, planner_params
+
+    if args.kind not in (None, "planner"):
+        raise UsageError(f"Atari experts are lookahead planners (--kind planner), not {args.kind!r}")
+    if args.task not in DEFAULT_PLANNERS:
+        raise UsageError(f"no tuned planner for {args.task!r} (tuned: {', '.join(DEFAULT_PLANNERS)}); "
+                         "docs/demos.md says how to make Krull demos with a GPU-trained DQN")
+    try:
+        params = planner_params(DEFAULT_PLANNERS[args.task], args.set)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    spec = {"task": args.task, **LookaheadPlanner(params).describe()}
+    out.mkdir(parents=True, exist_ok=True)
+    write_expert_spec(out, spec)
+    print(f"expert atari-planner for {args.task} written to {out / 'expert.json'}")
+    return 0
+
+
 def cmd_expert(args) -> int:
+    from patchail.config import is_atari_task
     from patchail.envs import split_task
     from patchail.experts import write_expert_spec
 
-    split_task(args.task)
     out = args.out or Path("runs") / "experts" / args.task
+    if is_atari_task(args.task):
+        from patchail.envs.atari import check_task
+
+        check_task(args.task)
+        return _atari_expert(args, out)
+    split_task(args.task)
     kind = args.kind or ("scripted" if args.task == "cartpole_swingup" else "state")
     trainer = None
     if kind == "scripted":
@@ -273,17 +300,23 @@ def cmd_expert(args) -> int:
 
 
 def cmd_demos_record(args) -> int:
+    from patchail.config import is_atari_task
     from patchail.demos import record_demos, save_demos
-    from patchail.envs import split_task
+    from patchail.envs import check_task
     from patchail.experts import expert_factory
 
-    split_task(args.task)
+    check_task(args.task)
     factory = expert_factory(args.expert, args.task)
 
     def progress(ep: int, ret: float, seconds: float) -> None:
         print(f"episode {ep + 1}/{args.episodes}: return {ret:.1f} ({seconds:.1f} s)", file=sys.stderr)
 
-    demos = record_demos(args.task, factory, episodes=args.episodes, seed=args.seed, progress=progress)
+    if is_atari_task(args.task):
+        from patchail.demos.atari import record_atari_demos
+
+        demos = record_atari_demos(args.task, factory(), episodes=args.episodes, seed=args.seed, progress=progress)
+    else:
+        demos = record_demos(args.task, factory, episodes=args.episodes, seed=args.seed, progress=progress)
     save_demos(demos, args.out)
     s = demos.summary()
     print(f"{args.out}: {s['episodes']} episodes of {args.task}, return {s['return_mean']:.1f} ± {s['return_std']:.1f}")
@@ -292,11 +325,15 @@ def cmd_demos_record(args) -> int:
 
 def cmd_demos_import(args) -> int:
     from patchail.demos import save_demos
-    from patchail.demos.legacy import import_legacy_pickle
-    from patchail.envs import split_task
+    from patchail.config import is_atari_task
+    from patchail.demos.legacy import import_atari_pickle, import_legacy_pickle
+    from patchail.envs import check_task
 
-    split_task(args.task)
-    demos = import_legacy_pickle(args.file, args.task, action_repeat=args.action_repeat)
+    check_task(args.task)
+    if is_atari_task(args.task):
+        demos = import_atari_pickle(args.file, args.task)
+    else:
+        demos = import_legacy_pickle(args.file, args.task, action_repeat=args.action_repeat)
     save_demos(demos, args.out)
     s = demos.summary()
     print(f"{args.out}: {s['episodes']} pixel episodes of {args.task} imported from {args.file}, "
@@ -405,9 +442,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("expert", help="build an expert for a task from the true reward")
     p.add_argument("--task", required=True)
     p.add_argument("--out", type=Path, help="expert directory (default runs/experts/<task>)")
-    p.add_argument("--kind", choices=["scripted", "state"],
-                   help="scripted controller (cartpole_swingup only; its default) or state-based DDPG "
-                        "trained on the true reward (default elsewhere; resumable)")
+    p.add_argument("--kind", choices=["scripted", "state", "planner"],
+                   help="scripted controller (cartpole_swingup only; its default), state-based DDPG "
+                        "trained on the true reward (default for the other DMC tasks; resumable), or the "
+                        "lookahead planner of an Atari game (freeway, boxing, pong; its default there)")
     p.add_argument("--frames", type=int, help="training frames of a state expert (default 2M)")
     p.add_argument("--stop-at", type=float, metavar="RETURN",
                    help="state expert: stop once an evaluation reaches this mean return (default 95%% of the "
@@ -426,7 +464,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, required=True, help="demo file to write (.npz)")
     p.set_defaults(func=cmd_demos_record)
-    p = dsub.add_parser("import", help="import a legacy [observations, states, actions, rewards] pickle")
+    p = dsub.add_parser("import", help="import a legacy [observations, states, actions, rewards] pickle (DMC) or an "
+                                       "RL Unplugged-derived [observations, terminals, actions, rewards] one (Atari)")
     p.add_argument("file", type=Path)
     p.add_argument("--task", required=True)
     p.add_argument("--action-repeat", type=int, default=2, help="action repeat the pickle was recorded with")
@@ -448,6 +487,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("config", help="print a preset's resolved configuration with docs")
     p.add_argument("--preset", default="paper", choices=sorted(PRESETS))
     p.add_argument("--method", default="rl", help="show the config `patchail train --method M` resolves to")
+    p.add_argument("--task", help="the task (an Atari game changes the preset; default: the preset's task)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a config key")
     p.set_defaults(func=cmd_config)
     return parser
 

@@ -100,6 +100,8 @@ class Config:
     sim_lambda: float = _f(1.3, "lambda of PatchAIL-W (Eq. 9) / PatchAIL-B (Eq. 10); method default if unset")
     reward_scale: float = _f(1.0, "multiplies the imitation reward (patchail-b: its discriminator term only, 0.5 by "
                                    "default)")
+    reward_clip: float = _f(0.0, "clip each step's imitation reward to [-c, c] (0: no clip; the paper's Atari runs "
+                                 "use 10)")
     feature_target_every_steps: int = _f(20_000, "shared-enc: agent steps between copies of the critic encoder "
                                                  "into the discriminator's feature processor (0: live encoder)")
     # the bc-augmented grid: the appendix's comparison, every method from 1 demo, BC annealed from 1
@@ -115,6 +117,8 @@ class Config:
     rot_reward_target: float = _f(10.0, "rot: the OT rewards are scaled once so that the first episode's "
                                         "return has this magnitude")
     # --- evaluation, logging, checkpoints
+    max_episode_steps: int = _f(20_000, "Atari: agent steps after which an episode is cut (the authors' runs: 20 000); "
+                                        "DMC episodes are always 1000 physics steps")
     eval_every_frames: int = _f(20_000, "frames between evaluations (also at frame 0)")
     eval_episodes: int = _f(10, "episodes per evaluation")
     log_every_frames: int = _f(10_000, "frames between train.csv rows")
@@ -130,13 +134,14 @@ class Config:
                     "batch_size", "feature_dim", "hidden_dim", "encoder_channels", "update_every_steps",
                     "eval_every_frames", "log_every_frames", "checkpoint_every_frames", "lr",
                     "disc_kernel_size", "disc_width", "disc_batch_size", "disc_hidden_dim", "bc_anneal_steps",
-                    "disc_lr", "reward_scale", "rot_sinkhorn_eps", "rot_sinkhorn_iters", "rot_reward_target"]
+                    "disc_lr", "reward_scale", "rot_sinkhorn_eps", "rot_sinkhorn_iters", "rot_reward_target",
+                    "max_episode_steps"]
         for key in positive:
             if getattr(self, key) <= 0:
                 raise ConfigError(f"config key {key!r} must be > 0, got {getattr(self, key)!r}")
         for key in ["exploration_steps", "eval_episodes", "aug_pad", "num_threads", "seed", "actor_preact_penalty",
                     "episodes", "gp_coef", "bc_weight", "feature_target_every_steps", "sim_lambda",
-                    "rot_bc_pretrain_steps", "rot_alpha",
+                    "rot_bc_pretrain_steps", "rot_alpha", "reward_clip",
                     "stop_return", "max_minutes"]:
             if getattr(self, key) < 0:
                 raise ConfigError(f"config key {key!r} must be >= 0, got {getattr(self, key)!r}")
@@ -357,14 +362,17 @@ ATARI_PRESET_CHANGES: dict[str, dict[str, Any]] = {
               "replay_capacity": 1_000_000, "batch_size": 256, "disc_batch_size": 128, "hidden_dim": 256,
               "lr": 1e-4, "disc_lr": 1e-4, "critic_tau": 0.01, "update_every_steps": 2, "nstep": 3,
               "std_schedule": "linear(1.0,0.01,250000)", "exploration_steps": 5_000,
-              "eval_every_frames": 40_000, "eval_episodes": 10, "gp_form": "two-sided", "gp_output": "sum"},
+              "eval_every_frames": 40_000, "eval_episodes": 10, "gp_form": "two-sided", "gp_output": "sum",
+              "reward_clip": 10.0},
     "cpu": {"frame_stack": 4, "action_repeat": 4, "image_size": 84, "fast_render": False, "frames": 400_000,
             "replay_capacity": 100_000, "batch_size": 32, "disc_batch_size": 32, "hidden_dim": 256,
             "lr": 1e-4, "disc_lr": 1e-4, "update_every_steps": 4, "std_schedule": "linear(1.0,0.01,50000)",
-            "exploration_steps": 2_000, "eval_every_frames": 40_000, "eval_episodes": 3},
+            "exploration_steps": 2_000, "eval_every_frames": 40_000, "eval_episodes": 3, "reward_clip": 10.0},
     "smoke": {"frame_stack": 4, "action_repeat": 4, "image_size": 84, "fast_render": False,
-              "frames": 4_000, "std_schedule": "linear(1.0,0.05,500)", "exploration_steps": 100,
-              "eval_every_frames": 4_000, "checkpoint_every_frames": 1_000},
+              "frames": 1_200, "std_schedule": "linear(1.0,0.05,200)", "exploration_steps": 100,
+              "update_every_steps": 2, "eval_every_frames": 1_200, "eval_episodes": 1,
+              "checkpoint_every_frames": 400, "log_every_frames": 400, "reward_clip": 10.0,
+              "max_episode_steps": 100},
 }
 
 
@@ -406,13 +414,14 @@ def make_config(preset: str = "paper", **overrides: Any) -> Config:
         if key not in names:
             raise ConfigError(f"unknown config key {key!r}; known keys: {', '.join(sorted(names))}")
     overrides = {k: v for k, v in overrides.items() if v is not None}
-    if is_atari_task(overrides.get("task", base.task)):  # Dueling DQN on 4 grayscale frames
+    atari = is_atari_task(overrides.get("task", base.task))
+    if atari:  # Dueling DQN on 4 grayscale frames
         base = base.replace(**ATARI_PRESET_CHANGES.get(preset, ATARI_PRESET_CHANGES["paper"]))
     method = overrides.get("method", base.method)
     from patchail.agents.registry import is_imitation, method_class
 
     if is_imitation(method):  # the method's own defaults (the paper's table), then its preset changes
-        overrides = {**method_class(method).config_defaults(preset), **overrides}
+        overrides = {**method_class(method).config_defaults(preset, atari), **overrides}
     return base.replace(**overrides).validate()
 
 

@@ -62,8 +62,10 @@ class ImitationAgent:
     rewards_at_episode_end: ClassVar[bool] = False
     #: Config values the method brings, from the paper's table (an explicit value wins).
     defaults: ClassVar[dict] = {}
-    #: Config changes per preset (docs/presets.md says why each exists).
+    #: Config changes per preset for the DMC tasks (docs/presets.md says why each exists).
     preset_defaults: ClassVar[dict[str, dict]] = {}
+    #: Config changes per preset for the Atari games (they replace :attr:`preset_defaults` there).
+    atari_preset_defaults: ClassVar[dict[str, dict]] = {}
 
     metric_keys: tuple[str, ...] = ("disc/loss", "disc/penalty", "disc/grad_norm", "disc/expert_acc", "disc/agent_acc",
                                     "disc/expert_logit", "disc/agent_logit", "disc/reward", "disc/similarity",
@@ -87,12 +89,14 @@ class ImitationAgent:
         self.bc_weight = parse_schedule(f"linear({cfg.bc_weight},0,{cfg.bc_anneal_steps})")
 
     @classmethod
-    def config_defaults(cls, preset: str) -> dict:
+    def config_defaults(cls, preset: str, atari: bool = False) -> dict:
         """The config values this method sets under ``preset``: the method's defaults, then the
-        preset changes of each class from the most general to this one."""
+        preset changes of each class from the most general to this one (the Atari ones for an
+        Atari game)."""
         out = dict(cls.defaults)
+        table = "atari_preset_defaults" if atari else "preset_defaults"
         for klass in reversed(cls.__mro__):
-            out.update(vars(klass).get("preset_defaults", {}).get(preset, {}))
+            out.update(vars(klass).get(table, {}).get(preset, {}))
         return out
 
     # ------------------------------------------------------------------ the method's hooks
@@ -187,13 +191,16 @@ class ImitationAgent:
     @torch.no_grad()
     def relabel(self, obs_seq: torch.Tensor, pair_weight: torch.Tensor,
                 expert_pixels: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """n-step imitation reward ``(B,)`` of a replay batch and the mean similarity of its first pairs.
+        """n-step imitation reward ``(B,)`` of a replay batch and the mean similarity of its first pairs;
+        each pair's reward is clipped to ``[-reward_clip, reward_clip]`` when ``reward_clip > 0``.
 
         ``obs_seq`` ``(B, n + 1, 3k, H, W)`` and ``pair_weight`` ``(B, n)`` come from
         :meth:`ReplayBuffer.pair_sequence`: ``R = sum_j pair_weight_j * r(s_{t+j}, s_{t+j+1})``.
         """
         b, n = pair_weight.shape
         reward, sim = self.pair_reward(self.sequence_logits(obs_seq), self.expert_logits(expert_pixels))
+        if self.cfg.reward_clip > 0:
+            reward = reward.clamp(-self.cfg.reward_clip, self.cfg.reward_clip)
         r, sim = reward.view(b, n), sim.view(b, n)
         return (r * pair_weight).sum(1), sim[:, 0].mean()
 

@@ -11,9 +11,12 @@ The second axis of the imitation core, independent of the method: any method of
 
 from __future__ import annotations
 
-from patchail.agents.dqn import DuelingDQNAgent
+import torch
+
+from patchail.agents.dqn import DuelingDQNAgent, NatureEncoder
 from patchail.agents.drqv2 import DrQV2Agent
 from patchail.config import Config, is_atari_task
+from patchail.networks import Encoder
 
 #: Learners by name.
 LEARNERS = {"drqv2": DrQV2Agent, "dqn": DuelingDQNAgent}
@@ -27,3 +30,17 @@ def learner_name(cfg: Config) -> str:
 def make_learner(obs_shape: tuple[int, ...], action_dim: int, cfg: Config, with_critic: bool = True) -> DrQV2Agent:
     """The run's base learner; ``with_critic=False`` builds only what acting and BC need."""
     return LEARNERS[learner_name(cfg)](obs_shape, action_dim, cfg, with_critic=with_critic)
+
+
+def make_encoder(obs_shape: tuple[int, ...], cfg: Config) -> torch.nn.Module:
+    """A fresh conv encoder of the run's learner kind for ``(C, H, W)`` observations (what
+    indep-enc's discriminator owns): the Nature-CNN for Atari, the DrQ-v2 encoder otherwise."""
+    if learner_name(cfg) == "dqn":
+        return NatureEncoder(obs_shape[0], obs_shape[1])
+    return Encoder(obs_shape[0], obs_shape[1], cfg.encoder_channels)
+
+
+def patch_variant(cfg: Config) -> str:
+    """The patch discriminator's geometry for the run's domain: ``"atari"`` (19x19 patches on 84 px)
+    or ``"dmc"``."""
+    return "atari" if is_atari_task(cfg.task) else "dmc"

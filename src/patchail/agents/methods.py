@@ -15,6 +15,7 @@ import torch
 
 from patchail.agents.drqv2 import adam
 from patchail.agents.imitation import ImitationAgent
+from patchail.agents.learners import make_encoder, patch_variant
 from patchail.data.batches import ImitationBatch
 from patchail.rewards import (EncoderDiscriminator, LatentDiscriminator, PatchDiscriminator, aggregate_patch_rewards,
                               ot_rewards, patch_similarity, patchail_b_reward, patchail_w_reward, reward_from_logits)
@@ -44,11 +45,14 @@ class PatchAIL(AdversarialImitation):
     # cpu: the patch discriminator judges the pose in the newest frame only (docs/imitation.md,
     # "the pose discriminator"; docs/results.md says why)
     preset_defaults = {"cpu": {"disc_pair": False, "disc_frames": 1}}
+    # Atari: (s, s') pairs of 4-frame stacks as in the paper; narrower on 2 cores (docs/presets.md)
+    atari_preset_defaults = {"cpu": {"disc_width": 8}, "smoke": {"disc_width": 8}}
 
     def build_discriminator(self) -> torch.nn.Module:
         n_obs = 2 if self.cfg.disc_pair else 1
         w = self.cfg.disc_width
-        return PatchDiscriminator(n_obs * self.disc_channels, self.cfg.disc_kernel_size, channels=(w, 2 * w, 4 * w))
+        return PatchDiscriminator(n_obs * self.disc_channels, self.cfg.disc_kernel_size, variant=patch_variant(self.cfg),
+                                  channels=(w, 2 * w, 4 * w))
 
     def aggregated(self, logits: torch.Tensor) -> torch.Tensor:
         """``reward_scale * Aggr(h(D))`` of patch logits ``(N, P, P)`` -> ``(N,)`` (Eq. 5)."""
@@ -180,7 +184,7 @@ class IndependentEncoderAIL(EncoderAIL):
     def build_discriminator(self) -> torch.nn.Module:
         cfg = self.cfg
         return EncoderDiscriminator(self.obs_shape[0], self.obs_shape[1], cfg.disc_hidden_dim, cfg.feature_dim,
-                                    cfg.encoder_channels, cfg.disc_pair)
+                                    cfg.encoder_channels, cfg.disc_pair, encoder=make_encoder(self.obs_shape, cfg))
 
     def latent_parts(self):
         return self.disc.encoder, self.disc.latent
@@ -249,6 +253,7 @@ class ROT(ImitationAgent):
     defaults = {"exploration_steps": 0}
     preset_defaults = {"cpu": {**_CPU_UPDATE_EVERY["cpu"], "rot_bc_pretrain_steps": 2_000},
                        "smoke": {"rot_bc_pretrain_steps": 20}}
+    atari_preset_defaults = {"cpu": {"rot_bc_pretrain_steps": 2_000}, "smoke": {"rot_bc_pretrain_steps": 20}}
     metric_keys = ("train/bc_loss", "rot/q_filter", "rot/reward_scale")
 
     def __init__(self, obs_shape, action_dim, cfg) -> None:

@@ -26,7 +26,13 @@ array               shape               meaning
 ``kind == "pixels"`` (videos, imported legacy files): ``episode_steps`` counts *agent* steps,
 ``frames`` ``(sum(T_i+1), 3, H, W)`` uint8 holds the newest frame of each observation (stacks
 are rebuilt by index), optional ``actions`` ``(sum(T_i), A)`` and ``rewards`` ``(sum(T_i),)``;
-``meta`` adds ``image_size``, ``action_repeat`` and ``frame_stack`` of the source.
+``meta`` adds ``image_size``, ``action_repeat`` and ``frame_stack`` of the source. Atari pixel
+demos (imported from RL Unplugged-derived pickles) hold ``(sum(T_i+1), 1, 84, 84)`` grayscale
+frames and action indices ``(sum(T_i), 1)``; ``meta["num_actions"]`` says how many there are.
+
+``kind == "atari"``: the seed and action indices of each episode, replayed at load and checked
+against stored frame hashes (arrays ``episode_seeds``, ``actions`` ``(sum(T_i),)`` int64,
+``rewards``, ``frame_hashes``; see :mod:`patchail.demos.atari`).
 """
 
 from __future__ import annotations
@@ -45,7 +51,7 @@ from patchail.io import atomic_write_bytes
 
 FORMAT = "patchail-demos"
 FORMAT_VERSION = 1
-KINDS = ("states", "pixels")
+KINDS = ("states", "pixels", "atari")
 
 
 class DemoFormatError(PatchailError, ValueError):
@@ -64,6 +70,8 @@ class Demos:
     frames: np.ndarray | None = None
     ref_frames: np.ndarray | None = None
     ref_index: np.ndarray | None = None
+    episode_seeds: np.ndarray | None = None
+    frame_hashes: np.ndarray | None = None
     path: str = field(default="<memory>", compare=False)
 
     def __post_init__(self) -> None:
@@ -117,13 +125,18 @@ class Demos:
             frames=None if self.frames is None else self.frames[:obs_sl.stop],
             ref_frames=None if keep_ref is None else self.ref_frames[keep_ref],
             ref_index=None if keep_ref is None else self.ref_index[keep_ref],
+            episode_seeds=None if self.episode_seeds is None else self.episode_seeds[:episodes],
+            frame_hashes=None if self.frame_hashes is None else self.frame_hashes[:obs_sl.stop],
             path=self.path,
         )
 
     def summary(self) -> dict[str, Any]:
         """What ``patchail demos info --json`` prints."""
         returns = self.episode_returns()
-        per_episode = self.episode_steps * (1 if self.kind == "states" else int(self.meta.get("action_repeat", 1)))
+        if self.kind == "atari":  # emulator frames, frame_skip per agent step
+            per_episode = self.episode_steps * int(self.meta["env"]["frame_skip"])
+        else:
+            per_episode = self.episode_steps * (1 if self.kind == "states" else int(self.meta.get("action_repeat", 1)))
         return {
             "path": self.path,
             "task": self.task,
@@ -169,11 +182,15 @@ def validate(d: Demos) -> None:
             _fail(d, f"states has {len(d.states)} rows, episode_steps implies {n_obs}")
         if not np.all(np.isfinite(d.states)):
             _fail(d, "states contain non-finite values")
+    elif d.kind == "atari":
+        _validate_atari(d, n_steps, n_obs)
+        return
     else:
         if d.frames is None:
             _fail(d, "a pixels demo needs frames")
-        if d.frames.ndim != 4 or d.frames.dtype != np.uint8 or d.frames.shape[1] != 3:
-            _fail(d, f"frames must be (N, 3, H, W) uint8, got {d.frames.shape} {d.frames.dtype}")
+        if d.frames.ndim != 4 or d.frames.dtype != np.uint8 or d.frames.shape[1] not in (1, 3):
+            _fail(d, f"frames must be (N, 3, H, W) uint8 (or (N, 1, H, W) grayscale), got {d.frames.shape} "
+                     f"{d.frames.dtype}")
         if len(d.frames) != n_obs:
             _fail(d, f"frames has {len(d.frames)} rows, episode_steps implies {n_obs}")
         for key in ("image_size", "action_repeat", "frame_stack"):
@@ -182,7 +199,9 @@ def validate(d: Demos) -> None:
     if d.actions is not None:
         if d.actions.ndim != 2 or len(d.actions) != n_steps:
             _fail(d, f"actions has {len(d.actions)} rows, episode_steps implies {n_steps}")
-        if not np.all(np.isfinite(d.actions)) or np.abs(d.actions).max() > 1.0 + 1e-6:
+        if "num_actions" in meta:
+            _check_indices(d, d.actions.reshape(-1), int(meta["num_actions"]))
+        elif not np.all(np.isfinite(d.actions)) or np.abs(d.actions).max() > 1.0 + 1e-6:
             _fail(d, "actions must be finite and in [-1, 1]")
     if d.rewards is not None and (d.rewards.ndim != 1 or len(d.rewards) != n_steps):
         _fail(d, f"rewards has {len(d.rewards)} rows, episode_steps implies {n_steps}")
@@ -198,7 +217,33 @@ def validate(d: Demos) -> None:
             _fail(d, "ref_index points outside the episodes")
 
 
-_ARRAYS = ("episode_steps", "states", "actions", "rewards", "frames", "ref_frames", "ref_index")
+def _check_indices(d: Demos, actions: np.ndarray, n: int) -> None:
+    if len(actions) and (not np.all(np.equal(np.mod(actions, 1), 0)) or actions.min() < 0 or actions.max() >= n):
+        _fail(d, f"actions must be action indices in 0..{n - 1}")
+
+
+def _validate_atari(d: Demos, n_steps: int, n_obs: int) -> None:
+    meta = d.meta
+    from patchail.demos.atari import ENV_KEYS
+
+    if not isinstance(meta.get("env"), dict) or set(ENV_KEYS) - set(meta["env"]):
+        _fail(d, f"an atari demo needs meta['env'] with {', '.join(ENV_KEYS)}")
+    if not isinstance(meta.get("num_actions"), int):
+        _fail(d, "an atari demo needs integer metadata 'num_actions'")
+    for name, length in (("episode_seeds", len(d.episode_steps)), ("actions", n_steps), ("rewards", n_steps),
+                         ("frame_hashes", n_obs)):
+        arr = getattr(d, name)
+        if arr is None:
+            _fail(d, f"an atari demo needs {name}")
+        if arr.ndim != 1 or len(arr) != length:
+            _fail(d, f"{name} has shape {arr.shape}, episode_steps implies ({length},)")
+    if d.actions.dtype.kind not in "iu":
+        _fail(d, f"atari actions must be integers, got {d.actions.dtype}")
+    _check_indices(d, d.actions, int(meta["num_actions"]))
+
+
+_ARRAYS = ("episode_steps", "states", "actions", "rewards", "frames", "ref_frames", "ref_index", "episode_seeds",
+           "frame_hashes")
 
 
 def save_demos(demos: Demos, path: str | Path) -> Path:

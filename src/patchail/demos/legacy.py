@@ -1,8 +1,11 @@
-"""Import the legacy pickle layout of ROT / the official PatchAIL code into a pixels demo file.
+"""Import the legacy pickle layouts of ROT / the official PatchAIL code into a pixels demo file.
 
-That layout is one pickle holding ``[observations, states, actions, rewards]``, each a list
+The DMC layout is one pickle holding ``[observations, states, actions, rewards]``, each a list
 with one array per episode: observations ``(T, 3k, H, W)`` uint8 frame stacks (oldest frame
 first), low-dimensional states ``(T, S)``, actions ``(T, A)`` and rewards ``(T,)``.
+
+The Atari layout (RL Unplugged-derived data) is ``[observations, terminals, actions, rewards]``
+with arrays ``(N, T, 4, 84, 84)`` uint8, ``(N, T)``, ``(N, T)`` action indices and ``(N, T)``.
 
 Pickles can run code when loaded, so this importer uses an unpickler that only reconstructs
 NumPy arrays and plain containers and refuses every other global.
@@ -44,13 +47,7 @@ def import_legacy_pickle(path: str | Path, task: str, action_repeat: int = 2) ->
     otherwise the last entries (after the final observation) are dropped.
     """
     path = Path(path)
-    try:
-        with open(path, "rb") as fh:
-            data = _ArrayOnlyUnpickler(fh).load()
-    except FileNotFoundError:
-        raise DemoFormatError(f"{path}: no such file") from None
-    except (pickle.UnpicklingError, EOFError, AttributeError, ValueError, TypeError, ImportError) as exc:
-        raise DemoFormatError(f"{path}: not a legacy demo pickle ({exc})") from None
+    data = _load(path)
     if not isinstance(data, (list, tuple)) or len(data) != 4:
         raise DemoFormatError(f"{path}: expected [observations, states, actions, rewards], "
                               f"got a {type(data).__name__} of length {len(data) if hasattr(data, '__len__') else '?'}")
@@ -88,3 +85,58 @@ def import_legacy_pickle(path: str | Path, task: str, action_repeat: int = 2) ->
     }
     return Demos(meta=meta, episode_steps=np.asarray(steps, np.int64), frames=np.concatenate(frames),
                  actions=np.concatenate(acts), rewards=np.concatenate(rews), path=str(path))
+
+
+def _load(path: Path):
+    try:
+        with open(path, "rb") as fh:
+            return _ArrayOnlyUnpickler(fh).load()
+    except FileNotFoundError:
+        raise DemoFormatError(f"{path}: no such file") from None
+    except (pickle.UnpicklingError, EOFError, AttributeError, ValueError, TypeError, ImportError) as exc:
+        raise DemoFormatError(f"{path}: not a legacy demo pickle ({exc})") from None
+
+
+def import_atari_pickle(path: str | Path, task: str) -> Demos:
+    """Read an RL Unplugged-derived ``[observations, terminals, actions, rewards]`` pickle of an
+    Atari game into a pixels demo of grayscale frames ``(sum(T_i + 1), 1, 84, 84)``.
+
+    Episode ``i`` keeps its observations up to its first terminal (all ``T`` without one); the
+    action and reward of the step that leaves the last kept observation are dropped, as no
+    observation follows them. Actions must be indices into the game's minimal action set.
+    """
+    from patchail.envs.atari import AtariEnv
+
+    path = Path(path)
+    data = _load(path)
+    if not isinstance(data, (list, tuple)) or len(data) != 4:
+        raise DemoFormatError(f"{path}: expected [observations, terminals, actions, rewards] for an Atari game")
+    obs, terminals, actions, rewards = (np.asarray(x) for x in data)
+    if obs.ndim != 5 or obs.dtype != np.uint8 or obs.shape[2:] != (4, 84, 84):
+        raise DemoFormatError(f"{path}: observations must be (N, T, 4, 84, 84) uint8, got {obs.shape} {obs.dtype}")
+    n, t = obs.shape[:2]
+    for name, arr in (("terminals", terminals), ("actions", actions), ("rewards", rewards)):
+        if arr.shape != (n, t):
+            raise DemoFormatError(f"{path}: {name} must be ({n}, {t}) like the observations, got {arr.shape}")
+    num_actions = len(AtariEnv(task).actions)
+    frames, steps, acts, rews = [], [], [], []
+    for ep in range(n):
+        ends = np.flatnonzero(terminals[ep])
+        kept = int(ends[0]) + 1 if len(ends) else t  # observations of this episode
+        if kept < 2:
+            raise DemoFormatError(f"{path}: episode {ep} ends after {kept} observation(s); it needs 2 or more")
+        frames.append(obs[ep, :kept, -1:])
+        steps.append(kept - 1)
+        acts.append(actions[ep, :kept - 1].reshape(-1, 1))
+        rews.append(rewards[ep, :kept - 1].astype(np.float64))
+    meta = {
+        "format": FORMAT, "format_version": FORMAT_VERSION, "kind": "pixels", "task": task, "camera": None,
+        "expert": {"kind": "rl-unplugged-pickle", "source": path.name}, "seed": None, "image_size": 84,
+        "action_repeat": 4, "frame_stack": 4, "num_actions": num_actions,
+        "returns": [float(r.sum()) for r in rews], "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }
+    actions_out = np.concatenate(acts)
+    if not np.issubdtype(actions_out.dtype, np.integer):
+        raise DemoFormatError(f"{path}: actions must be integer action indices, got {actions_out.dtype}")
+    return Demos(meta=meta, episode_steps=np.asarray(steps, np.int64), frames=np.concatenate(frames),
+                 actions=actions_out.astype(np.float32), rewards=np.concatenate(rews), path=str(path))

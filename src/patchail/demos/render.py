@@ -123,11 +123,19 @@ def demo_replay(
 ) -> ReplayBuffer:
     """Expert observations as a replay buffer (one frame per agent step; rewards zero).
 
-    ``buffer.sample(B, next_obs_1=True)`` gives ``obs`` and ``next_obs_1`` ``(B, 3k, H, W)`` uint8
-    expert pairs; ``action`` is the expert's action at the start of each agent step (the first
-    of its ``action_repeat`` physics actions), meaningful only if ``demos.has_actions``.
+    ``buffer.sample(B, next_obs_1=True)`` gives ``obs`` and ``next_obs_1`` ``(B, ck, H, W)`` uint8
+    expert pairs (``c`` = 3 colour or 1 grayscale channels); ``action`` is the expert's action at
+    the start of each agent step (the first of its ``action_repeat`` physics actions; an Atari
+    action index as a float), meaningful only if ``demos.has_actions``. Atari demos are replayed
+    from their seeds and actions (:mod:`patchail.demos.atari`).
     """
-    if demos.kind == "states":
+    if demos.kind == "atari":
+        from patchail.demos.atari import cached_atari_frames, check_atari_settings
+
+        check_atari_settings(demos, image_size, action_repeat, frame_stack)
+        frames, steps = cached_atari_frames(demos, cache_dir)
+        actions = [demos.actions[sl].reshape(-1, 1).astype(np.float32) for sl in demos.episode_slices()]
+    elif demos.kind == "states":
         if check:
             check_renderer(demos)
         frames, steps = cached_frames(demos, image_size, action_repeat, fast_render, cache_dir)
@@ -142,7 +150,8 @@ def demo_replay(
                 f"{demos.path}: pixel demos were recorded at {src['image_size']}px, action repeat "
                 f"{src['action_repeat']}; the learner asks for {image_size}px, action repeat {action_repeat}")
         frames, steps = demos.frames, demos.episode_steps
-        actions = None if demos.actions is None else [demos.actions[sl] for sl in demos.episode_slices()]
+        actions = None if demos.actions is None else [demos.actions[sl].astype(np.float32)
+                                                       for sl in demos.episode_slices()]
     action_dim = 1 if actions is None else actions[0].shape[1]
     buf = ReplayBuffer(len(frames), tuple(frames.shape[1:]), action_dim, frame_stack=frame_stack,
                        nstep=1, gamma=1.0, seed=seed)

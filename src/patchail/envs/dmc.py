@@ -256,14 +256,16 @@ def make_env(
     camera: int | None = None,
     fast_render: bool = False,
     obs_type: str = "pixels",
+    max_episode_steps: int = 20_000,
 ) -> DMCEnv:
     """Build an environment for ``task``: a DMC task (:class:`DMCEnv`), or an Atari game (``freeway``,
     ``boxing``, ``pong``, ``krull``, ``atari/<Game>``: :class:`~patchail.envs.atari.AtariEnv` with the
-    paper's protocol, to which the DMC arguments do not apply)."""
+    paper's protocol, to which the DMC arguments do not apply; ``max_episode_steps`` applies to it
+    alone)."""
     from patchail.config import is_atari_task
     from patchail.envs.atari import AtariEnv
 
     if is_atari_task(task):
-        return AtariEnv(task, seed=seed)
+        return AtariEnv(task, seed=seed, max_episode_steps=max_episode_steps)
     return DMCEnv(task, seed=seed, action_repeat=action_repeat, frame_stack=frame_stack,
                   image_size=image_size, camera=camera, fast_render=fast_render, obs_type=obs_type)

@@ -6,6 +6,7 @@ Format (JSON object)::
     {"task": "cartpole_swingup", "kind": "scripted-cartpole", "params": {...}}   # a scripted controller
     {"task": "walker_walk", "kind": "state-ddpg", "run": "."}                    # a state-based run
     {"task": "walker_walk", "kind": "drqv2-pixels", "run": "."}                  # a pixel DrQ-v2 run
+    {"task": "freeway", "kind": "atari-planner", "params": {...}}               # an Atari lookahead planner
 
 ``run`` is the trained expert's run directory, relative to the directory of ``expert.json``; the
 expert is that run's latest checkpoint, so it can be recorded from while it still trains. A run
@@ -23,7 +24,7 @@ from patchail.io import atomic_write_json
 
 EXPERT_FILE = "expert.json"
 #: The kinds of expert an ``expert.json`` may describe.
-EXPERT_KINDS = ("scripted-cartpole", "state-ddpg", "drqv2-pixels")
+EXPERT_KINDS = ("scripted-cartpole", "state-ddpg", "drqv2-pixels", "atari-planner")
 
 
 class ExpertError(PatchailError, ValueError):
@@ -74,8 +75,17 @@ def _spec_of_run(run: Path, task: str) -> dict[str, Any]:
 
 
 def expert_factory(expert_dir: str | Path, task: str) -> Callable:
-    """The expert of ``expert_dir`` as ``factory(physics) -> Expert`` (see :mod:`patchail.demos.record`)."""
+    """The expert of ``expert_dir`` as ``factory(physics) -> Expert`` (see :mod:`patchail.demos.record`);
+    for an Atari planner, ``factory() -> LookaheadPlanner`` (see :mod:`patchail.experts.atari`)."""
     spec = read_expert_spec(expert_dir, task)
+    if spec["kind"] == "atari-planner":
+        from patchail.experts.atari import planner_from_spec
+
+        try:
+            planner = planner_from_spec(spec["params"])
+        except (TypeError, ValueError) as exc:
+            raise ExpertError(f"{Path(expert_dir) / EXPERT_FILE}: invalid planner params ({exc})") from None
+        return lambda: planner
     if spec["kind"] == "scripted-cartpole":
         from patchail.experts.cartpole import CartpoleSwingUpExpert, SwingUpParams
 

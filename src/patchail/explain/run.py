@@ -101,7 +101,7 @@ def collect(cfg, agent, kind: str, steps: int, seed: int, demos_path: str | None
     from patchail.envs import make_env
 
     env = make_env(cfg.task, seed=seed, action_repeat=cfg.action_repeat, frame_stack=cfg.frame_stack,
-                   image_size=cfg.image_size, fast_render=cfg.fast_render)
+                   image_size=cfg.image_size, fast_render=cfg.fast_render, max_episode_steps=cfg.max_episode_steps)
     rng = np.random.default_rng(seed)
     obs, _ = env.reset(seed=seed)
     seq = [obs]

@@ -160,11 +160,12 @@ class EncoderDiscriminator(nn.Module):
     """
 
     def __init__(self, obs_channels: int, image_size: int, hidden_dim: int, feature_dim: int = 50,
-                 channels: int = 32, pair: bool = True) -> None:
+                 channels: int = 32, pair: bool = True, encoder: nn.Module | None = None) -> None:
         super().__init__()
         self.obs_channels = obs_channels
         self.n = 2 if pair else 1
-        self.encoder = Encoder(obs_channels, image_size, channels)
+        # any conv encoder with ``repr_dim`` (the Nature-CNN for Atari); the DrQ-v2 one by default
+        self.encoder = encoder if encoder is not None else Encoder(obs_channels, image_size, channels)
         self.latent = LatentDiscriminator(self.encoder.repr_dim, hidden_dim, feature_dim, pair)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:

@@ -128,7 +128,8 @@ class Trainer:
                               f"(torch {torch.__version__}); use --device cpu or a CUDA build of torch")
         torch.set_num_threads(cfg.num_threads)
         env_kwargs = dict(action_repeat=cfg.action_repeat, frame_stack=cfg.frame_stack,
-                          image_size=cfg.image_size, fast_render=cfg.fast_render, obs_type=cfg.obs_type)
+                          image_size=cfg.image_size, fast_render=cfg.fast_render, obs_type=cfg.obs_type,
+                          max_episode_steps=cfg.max_episode_steps)
         self.env = make_env(cfg.task, seed=cfg.seed, **env_kwargs)
         self.eval_env = make_env(cfg.task, seed=cfg.seed + 10_000, **env_kwargs)
         obs_shape = self.env.observation_space.shape
