@@ -149,8 +149,40 @@ def methods() -> None:
     save(fig, "results_methods_cpu_cartpole_swingup.png")
 
 
+def penalty_forms() -> None:
+    fig, (curves, loss) = plt.subplots(1, 2, figsize=(12, 4.2))
+    for seed, shade in ((1, 0), (2, 1)):
+        one = read(f"patchail_cpu_cartpole_swingup_pose_w8_200k_seed{seed}_eval.csv")
+        two = read(f"patchail_cpu_cartpole_swingup_gp_two-sided_sum_seed{seed}_eval.csv")
+        curve(curves, one["frame"], one, f"one-sided, mean (cpu preset), seed {seed}",
+              ("tab:blue", "tab:cyan")[shade], band=False)
+        curve(curves, two["frame"], two, f"two-sided, sum (paper's form), seed {seed}",
+              ("tab:red", "tab:pink")[shade], "s", band=False)
+        t1 = read(f"patchail_cpu_cartpole_swingup_pose_w8_200k_seed{seed}_train.csv")
+        t2 = read(f"patchail_cpu_cartpole_swingup_gp_two-sided_sum_seed{seed}_train.csv")
+        loss.plot(t1["frame"], t1["loss"], color=("tab:blue", "tab:cyan")[shade], linewidth=1,
+                  label=f"one-sided, mean, seed {seed}")
+        loss.plot(t2["frame"], t2["loss"], color=("tab:red", "tab:pink")[shade], linewidth=1,
+                  label=f"two-sided, sum, seed {seed}")
+    style(curves)
+    curves.set_xlim(0, 204_000)
+    curves.set_title("eval return")
+    curves.legend(loc="upper left", fontsize=8)
+    loss.axhline(np.log(4), color="gray", linestyle="--", linewidth=1, label="ln 4 (D = 1/2 everywhere)")
+    loss.set_xlabel("frames")
+    loss.set_ylabel("discriminator loss (Eq. 4)")
+    loss.set_xlim(0, 204_000)
+    loss.xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda v, _: f"{v / 1000:.0f}K"))
+    loss.grid(alpha=0.3)
+    loss.set_title("discriminator loss")
+    loss.legend(loc="lower left", fontsize=8)
+    fig.suptitle("PatchAIL, cpu preset, cartpole_swingup: the two gradient-penalty forms")
+    save(fig, "results_gp_forms_cpu_cartpole_swingup.png")
+
+
 if __name__ == "__main__":
     IMAGES.mkdir(exist_ok=True)
     drqv2()
     patchail()
     methods()
+    penalty_forms()
