@@ -24,7 +24,6 @@ ale-py version in ``versions``.
 from __future__ import annotations
 
 import hashlib
-import io
 import os
 import platform
 import time
@@ -34,7 +33,6 @@ from pathlib import Path
 import numpy as np
 
 from patchail.demos.format import FORMAT, FORMAT_VERSION, Demos, DemoFormatError
-from patchail.io import atomic_write_bytes
 
 #: The AtariEnv settings a demo records (and replays with).
 ENV_KEYS = ("frame_skip", "frame_stack", "image_size", "sticky", "max_episode_steps")
@@ -135,27 +133,13 @@ def replay_atari_frames(demos: Demos, warn: bool = True) -> tuple[np.ndarray, np
 def cached_atari_frames(demos: Demos, cache_dir: Path | None = None) -> tuple[np.ndarray, np.ndarray]:
     """:func:`replay_atari_frames`, cached on disk by file content (replaying 20 episodes takes a
     minute or two; the check runs once per file and machine)."""
-    from patchail.demos.render import _file_digest, default_cache_dir
+    from patchail.demos.render import _file_digest, default_cache_dir, frames_cache
 
     if not os.path.isfile(demos.path):
         return replay_atari_frames(demos)
     cache_dir = Path(cache_dir) if cache_dir is not None else default_cache_dir()
     path = cache_dir / "demo-frames" / f"{_file_digest(demos.path)}-{demos.num_episodes}ep-atari.npz"
-    if path.is_file():
-        try:
-            with np.load(path, allow_pickle=False) as npz:
-                return npz["frames"], npz["steps"]
-        except Exception:  # a damaged cache entry is replayed again, never trusted
-            pass
-    frames, steps = replay_atari_frames(demos)
-
-    def write(fh) -> None:
-        buf = io.BytesIO()
-        np.savez(buf, frames=frames, steps=steps)
-        fh.write(buf.getvalue())
-
-    atomic_write_bytes(path, write)
-    return frames, steps
+    return frames_cache(path, lambda: replay_atari_frames(demos))
 
 
 def check_atari_settings(demos: Demos, image_size: int, action_repeat: int, frame_stack: int) -> None:

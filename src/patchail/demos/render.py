@@ -93,21 +93,29 @@ def cached_frames(demos: Demos, image_size: int, action_repeat: int, fast_render
     cache_dir = Path(cache_dir) if cache_dir is not None else default_cache_dir()
     key = (f"{_file_digest(demos.path) if os.path.isfile(demos.path) else 'mem'}-{demos.num_episodes}ep-"
            f"{image_size}px-r{action_repeat}-{'fast' if fast_render else 'std'}-cam{demos.meta.get('camera')}")
-    path = cache_dir / "demo-frames" / f"{key}.npz"
-    if path.is_file() and not key.startswith("mem"):
+    make = lambda: render_frames(demos, image_size, action_repeat, fast_render)  # noqa: E731
+    if key.startswith("mem"):
+        return make()
+    return frames_cache(cache_dir / "demo-frames" / f"{key}.npz", make)
+
+
+def frames_cache(path: Path, make) -> tuple[np.ndarray, np.ndarray]:
+    """``(frames, steps)`` read from the cache file ``path``, or ``make()``'s, written there
+    atomically. A damaged cache entry is made again, never trusted."""
+    if path.is_file():
         try:
             with np.load(path, allow_pickle=False) as npz:
                 return npz["frames"], npz["steps"]
-        except Exception:  # a damaged cache entry is re-rendered, never trusted
+        except Exception:
             pass
-    frames, steps = render_frames(demos, image_size, action_repeat, fast_render)
-    if not key.startswith("mem"):
-        def write(fh) -> None:
-            buf = io.BytesIO()
-            np.savez(buf, frames=frames, steps=steps)
-            fh.write(buf.getvalue())
+    frames, steps = make()
 
-        atomic_write_bytes(path, write)
+    def write(fh) -> None:
+        buf = io.BytesIO()
+        np.savez(buf, frames=frames, steps=steps)
+        fh.write(buf.getvalue())
+
+    atomic_write_bytes(path, write)
     return frames, steps
 
 
