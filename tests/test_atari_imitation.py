@@ -185,6 +185,11 @@ def test_atari_imitation_resumes_exactly(freeway_demos, tmp_path):
     assert drop(ca["counters"]) == drop(cb["counters"])
     for key, value in ca["agent"]["disc"].items():
         torch.testing.assert_close(value, cb["agent"]["disc"][key], rtol=0, atol=0)
+    # the run explains itself: heatmaps on the grayscale frames, from the 19 x 19 patch grid
+    run(PATCHAIL + ["explain", "--run", str(a), "--out", str(tmp_path / "explain"), "--steps", "4"])
+    summary = json.loads((tmp_path / "explain" / "summary.json").read_text())
+    assert (summary["task"], summary["patch_grid"], summary["receptive_field"]) == ("freeway", 19, 34)
+    assert {"rewards.png", "attention.png", "gradcam.png"} <= set(summary["files"])
 
 
 def test_rl_unplugged_pickle_imports_as_grayscale_pixel_demos(tmp_path):

@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from patchail.config import is_atari_task
 from patchail.errors import PatchailError
 from patchail.explain.maps import GRADCAM_LABELS, attention_weighted, grad_cam, pixel_reward_map, spatial_attention
 from patchail.rewards import reward_from_logits
@@ -45,13 +46,21 @@ class Samples:
     kind: str
     obs: torch.Tensor
     next_obs: torch.Tensor
+    channels: int = 3  #: channels of one frame: 3 (RGB, DMC) or 1 (grayscale, Atari)
 
     def frames(self) -> np.ndarray:
-        """The newest frame of each ``s'`` as ``(N, H, W, 3)`` uint8 (what the heatmap lies on)."""
-        return self.next_obs[:, -3:].permute(0, 2, 3, 1).numpy()
+        """The newest frame of each ``s'`` as ``(N, H, W, 3)`` uint8 (what the heatmap lies on;
+        grayscale frames are repeated on the three channels)."""
+        newest = self.next_obs[:, -self.channels:]
+        return newest.expand(-1, 3, -1, -1).permute(0, 2, 3, 1).numpy()
 
 
 # ---------------------------------------------------------------------- loading
+def frame_channels(cfg) -> int:
+    """Channels of one frame of the run's observations: 1 (Atari grayscale) or 3 (DMC RGB)."""
+    return 1 if is_atari_task(cfg.task) else 3
+
+
 def load_run(run_dir: str | Path, checkpoint: str | Path | None = None):
     """``(cfg, agent, frame)`` of a run's checkpoint (the imitation agent with its discriminator)."""
     from patchail.agents import IMITATION_METHODS, method_class, methods_where
@@ -72,10 +81,16 @@ def load_run(run_dir: str | Path, checkpoint: str | Path | None = None):
         raise ExplainError(f"{run}: no checkpoint ({path.name}) yet; train first or pass --checkpoint")
     state = load_checkpoint(path, map_location="cpu")
     cfg = cfg.replace(device="cpu")
-    obs_shape = (3 * cfg.frame_stack, cfg.image_size, cfg.image_size)
-    actor = state["agent"]["actor"]
-    last = max((k for k in actor if k.startswith("policy.") and k.endswith(".weight")), key=lambda k: int(k.split(".")[1]))
-    action_dim = actor[last].shape[0]  # the policy MLP's output layer
+    obs_shape = (frame_channels(cfg) * cfg.frame_stack, cfg.image_size, cfg.image_size)
+    if is_atari_task(cfg.task):
+        from patchail.envs.atari import AtariEnv
+
+        action_dim = len(AtariEnv(cfg.task).actions)
+    else:
+        actor = state["agent"]["actor"]
+        last = max((k for k in actor if k.startswith("policy.") and k.endswith(".weight")),
+                   key=lambda k: int(k.split(".")[1]))
+        action_dim = actor[last].shape[0]  # the policy MLP's output layer
     agent = method_class(cfg.method)(obs_shape, action_dim, cfg)
     agent.load_state_dict(state["agent"])
     agent.train(False)
@@ -95,7 +110,7 @@ def collect(cfg, agent, kind: str, steps: int, seed: int, demos_path: str | None
                           frame_stack=cfg.frame_stack, fast_render=cfg.fast_render, check=False)
         n = min(steps, buf.num_steps - 1)
         batch = buf.gather(np.arange(n), next_obs_1=True)
-        return Samples(kind, batch.obs, batch.next_obs_1)
+        return Samples(kind, batch.obs, batch.next_obs_1, frame_channels(cfg))
     if kind not in ("agent", "random"):
         raise ExplainError(f"unknown sample kind {kind!r}; use {', '.join(SAMPLE_KINDS)}")
     from patchail.envs import make_env
@@ -109,14 +124,15 @@ def collect(cfg, agent, kind: str, steps: int, seed: int, demos_path: str | None
         if kind == "agent":
             action = agent.act(obs, 10**9, eval_mode=True)
         else:
-            action = rng.uniform(-1, 1, env.action_space.shape).astype(np.float32)
+            action = (rng.integers(env.action_space.n) if is_atari_task(cfg.task)
+                      else rng.uniform(-1, 1, env.action_space.shape).astype(np.float32))
         obs, _, terminated, truncated, _ = env.step(action)
         seq.append(obs)
         if terminated or truncated:
             break
     env.close()
     stacked = torch.from_numpy(np.stack(seq))
-    return Samples(kind, stacked[:-1], stacked[1:])
+    return Samples(kind, stacked[:-1], stacked[1:], frame_channels(cfg))
 
 
 # ---------------------------------------------------------------------- maps
@@ -356,6 +372,9 @@ def explain_run(run_dir: str | Path, out: str | Path | None = None, demos: str |
                "samples": {k: {"pairs": len(s.obs), "mean_reward": float(maps[k]["reward_scalar"].mean())}
                            for k, s in sets.items()},
                "files": sorted(files) + ["index.html", "summary.json"]}
+    if patches:  # the grid the heatmaps are drawn from
+        geo = agent.disc.geometry(cfg.image_size)
+        summary["patch_grid"], summary["receptive_field"] = geo.grid, geo.receptive_field
     for name, data in files.items():
         atomic_write_bytes(out / name, data)
     page = html_page(cfg, files, captions, summary)
