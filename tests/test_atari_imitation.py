@@ -223,3 +223,17 @@ def test_rl_unplugged_pickle_imports_as_grayscale_pixel_demos(tmp_path):
                           capture_output=True, text=True)
     assert proc.returncode != 0 and "observations must be (N, T, 4, 84, 84)" in proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+def test_an_interrupted_atari_recording_continues_where_it_stopped(freeway_demos, tmp_path):
+    out = tmp_path / "rec.npz"
+    planner = LookaheadPlanner(QUICK)
+    record_atari_demos("freeway", planner, episodes=1, seed=5, max_episode_steps=60, out=out)
+    assert load_demos(out).num_episodes == 1  # what an interruption after episode 1 leaves
+    resumed = record_atari_demos("freeway", planner, episodes=2, seed=5, max_episode_steps=60, out=out)
+    whole = load_demos(freeway_demos)  # the same two episodes, recorded in one go
+    assert np.array_equal(resumed.actions, whole.actions)
+    assert np.array_equal(resumed.frame_hashes, whole.frame_hashes)
+    assert load_demos(out).num_episodes == 2
+    with pytest.raises(DemoFormatError, match="already holds other demos"):
+        record_atari_demos("freeway", planner, episodes=3, seed=6, max_episode_steps=60, out=out)

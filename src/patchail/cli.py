@@ -314,7 +314,9 @@ def cmd_demos_record(args) -> int:
     if is_atari_task(args.task):
         from patchail.demos.atari import record_atari_demos
 
-        demos = record_atari_demos(args.task, factory(), episodes=args.episodes, seed=args.seed, progress=progress)
+        # written after every episode; run again with the same --out to continue an interrupted recording
+        demos = record_atari_demos(args.task, factory(), episodes=args.episodes, seed=args.seed, progress=progress,
+                                   out=args.out)
     else:
         demos = record_demos(args.task, factory, episodes=args.episodes, seed=args.seed, progress=progress)
     save_demos(demos, args.out)

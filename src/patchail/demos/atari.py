@@ -24,6 +24,7 @@ ale-py version in ``versions``.
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import platform
 import time
@@ -58,18 +59,52 @@ def ale_version() -> str:
 
 
 def record_atari_demos(task: str, expert, episodes: int = 20, seed: int = 0, progress=None,
-                       max_episode_steps: int = 20_000) -> Demos:
+                       max_episode_steps: int = 20_000, out: str | Path | None = None) -> Demos:
     """Play ``expert.act(env) -> action index`` for ``episodes`` episodes of an Atari ``task``.
 
     Episode ``i`` runs in a fresh environment seeded ``seed + i``, cut after ``max_episode_steps``
     agent steps. ``progress(episode, return, seconds)`` is called after each episode.
+
+    With ``out``, the episodes recorded so far are written there (atomically) after each
+    episode, and a recording interrupted earlier continues from the episodes that file holds,
+    if it was made by the same expert with the same seed and settings: the result is the file
+    an uninterrupted recording writes, since every episode depends on its seed alone.
     """
     import patchail
+    from patchail.demos.format import load_demos, save_demos
     from patchail.envs.atari import AtariEnv
 
     steps, seeds, actions, rewards, hashes, returns = [], [], [], [], [], []
-    env = None
-    for ep in range(episodes):
+    first = 0
+    if out is not None and Path(out).is_file():
+        done = load_demos(out, task=task)
+        described = json.loads(json.dumps(expert.describe()))  # as the file stores it (tuples are lists)
+        same = (done.kind == "atari" and done.meta.get("expert") == described
+                and done.meta.get("seed") == seed and done.meta["env"].get("max_episode_steps") == max_episode_steps)
+        if not same:
+            raise DemoFormatError(f"{out}: already holds other demos (another expert, seed or settings); "
+                                  "choose another --out or remove it")
+        first = min(done.num_episodes, episodes)
+        kept = done.select(first)
+        steps, seeds = kept.episode_steps.tolist(), kept.episode_seeds.tolist()
+        actions, rewards = kept.actions.tolist(), kept.rewards.tolist()
+        hashes, returns = [int(h) for h in kept.frame_hashes], list(kept.meta["returns"])
+    env = AtariEnv(task, seed=seed, max_episode_steps=max_episode_steps)
+
+    def demos() -> Demos:
+        meta = {
+            "format": FORMAT, "format_version": FORMAT_VERSION, "kind": "atari", "task": task, "camera": None,
+            "game": env.rom, "num_actions": len(env.actions), "env": env_settings(env),
+            "expert": expert.describe(), "seed": seed, "returns": returns,
+            "versions": {"patchail": patchail.__version__, "ale-py": ale_version(), "numpy": np.__version__,
+                         "python": platform.python_version()},
+            "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        }
+        return Demos(meta=meta, episode_steps=np.asarray(steps, np.int64),
+                     episode_seeds=np.asarray(seeds, np.int64), actions=np.asarray(actions, np.int64),
+                     rewards=np.asarray(rewards, np.float64), frame_hashes=np.asarray(hashes, np.uint64))
+
+    for ep in range(first, episodes):
         t0 = time.perf_counter()
         env = AtariEnv(task, seed=seed + ep, max_episode_steps=max_episode_steps)
         obs, _ = env.reset(seed=seed + ep)
@@ -88,19 +123,11 @@ def record_atari_demos(task: str, expert, episodes: int = 20, seed: int = 0, pro
         steps.append(n)
         seeds.append(seed + ep)
         returns.append(total)
+        if out is not None:
+            save_demos(demos(), out)
         if progress is not None:
             progress(ep, total, time.perf_counter() - t0)
-    meta = {
-        "format": FORMAT, "format_version": FORMAT_VERSION, "kind": "atari", "task": task, "camera": None,
-        "game": env.rom, "num_actions": len(env.actions), "env": env_settings(env),
-        "expert": expert.describe(), "seed": seed, "returns": returns,
-        "versions": {"patchail": patchail.__version__, "ale-py": ale_version(), "numpy": np.__version__,
-                     "python": platform.python_version()},
-        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-    }
-    return Demos(meta=meta, episode_steps=np.asarray(steps, np.int64), episode_seeds=np.asarray(seeds, np.int64),
-                 actions=np.asarray(actions, np.int64), rewards=np.asarray(rewards, np.float64),
-                 frame_hashes=np.asarray(hashes, np.uint64))
+    return demos()
 
 
 def replay_atari_frames(demos: Demos, warn: bool = True) -> tuple[np.ndarray, np.ndarray]:
