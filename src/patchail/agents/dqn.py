@@ -18,7 +18,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from patchail.agents.drqv2 import adam
+from patchail.agents.drqv2 import adam, learner_state_dict, load_learner_state_dict
 from patchail.config import Config, parse_schedule
 from patchail.data.batches import ReplayBatch
 from patchail.networks import mlp, orthogonal_init, random_shift, scaled_first_conv, trunk
@@ -199,19 +199,15 @@ class DuelingDQNAgent:
         return (q.gather(1, action.view(-1, 1).long()).squeeze(1) >= q.max(1).values).float().mean()
 
     # ------------------------------------------------------------------ persistence
-    def state_dict(self) -> dict:
-        state = {name: net.state_dict() for name, net in self.modules().items()}
+    def persistent_parts(self) -> dict:
+        """Everything a checkpoint holds besides the generator, by name."""
+        parts = dict(self.modules())
         if self.with_critic:
-            state.update(encoder_target=self.encoder_target.state_dict(), q_target=self.q_target.state_dict(),
-                         opt=self.opt.state_dict())
-        state["generator"] = self.generator.get_state()
-        return state
+            parts.update(encoder_target=self.encoder_target, q_target=self.q_target, opt=self.opt)
+        return parts
+
+    def state_dict(self) -> dict:
+        return learner_state_dict(self.persistent_parts(), self.generator)
 
     def load_state_dict(self, state: dict) -> None:
-        for name, net in self.modules().items():
-            net.load_state_dict(state[name])
-        if self.with_critic:
-            self.encoder_target.load_state_dict(state["encoder_target"])
-            self.q_target.load_state_dict(state["q_target"])
-            self.opt.load_state_dict(state["opt"])
-        self.generator.set_state(state["generator"].cpu())
+        load_learner_state_dict(self.persistent_parts(), self.generator, state)

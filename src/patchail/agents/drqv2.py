@@ -42,6 +42,21 @@ def adam(params, lr: float) -> torch.optim.Adam:
     return torch.optim.Adam(params, lr=lr, fused=True)
 
 
+def learner_state_dict(parts: dict, generator: torch.Generator) -> dict:
+    """A learner's checkpoint state: each of ``parts`` (networks, targets, optimizers by name)
+    and its random generator."""
+    state = {name: part.state_dict() for name, part in parts.items()}
+    state["generator"] = generator.get_state()
+    return state
+
+
+def load_learner_state_dict(parts: dict, generator: torch.Generator, state: dict) -> None:
+    """Restore what :func:`learner_state_dict` saved."""
+    for name, part in parts.items():
+        part.load_state_dict(state[name])
+    generator.set_state(state["generator"].cpu())  # RNG states are CPU byte tensors
+
+
 class DrQV2Agent:
     """The DrQ-v2 learner.
 
@@ -235,19 +250,15 @@ class DrQV2Agent:
             return self.critic_target.trunk(self.encoder(obs)).float()
 
     # ------------------------------------------------------------------ persistence
-    def state_dict(self) -> dict:
-        state = {name: net.state_dict() for name, net in self.modules().items()}
+    def persistent_parts(self) -> dict:
+        """Everything a checkpoint holds besides the generator, by name."""
+        parts = dict(self.modules())
         if self.with_critic:
-            state.update(critic_target=self.critic_target.state_dict(), critic_opt=self.critic_opt.state_dict(),
-                         actor_opt=self.actor_opt.state_dict())
-        state["generator"] = self.generator.get_state()
-        return state
+            parts.update(critic_target=self.critic_target, critic_opt=self.critic_opt, actor_opt=self.actor_opt)
+        return parts
+
+    def state_dict(self) -> dict:
+        return learner_state_dict(self.persistent_parts(), self.generator)
 
     def load_state_dict(self, state: dict) -> None:
-        for name, net in self.modules().items():
-            net.load_state_dict(state[name])
-        if self.with_critic:
-            self.critic_target.load_state_dict(state["critic_target"])
-            self.critic_opt.load_state_dict(state["critic_opt"])
-            self.actor_opt.load_state_dict(state["actor_opt"])
-        self.generator.set_state(state["generator"].cpu())  # RNG states are CPU byte tensors
+        load_learner_state_dict(self.persistent_parts(), self.generator, state)
