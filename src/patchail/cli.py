@@ -257,16 +257,13 @@ def _atari_expert(args, out: Path) -> int:
 
 def cmd_expert(args) -> int:
     from patchail.config import is_atari_task
-    from patchail.envs import split_task
+    from patchail.envs import check_task
     from patchail.experts import write_expert_spec
 
+    check_task(args.task)
     out = args.out or Path("runs") / "experts" / args.task
     if is_atari_task(args.task):
-        from patchail.envs.atari import check_task
-
-        check_task(args.task)
         return _atari_expert(args, out)
-    split_task(args.task)
     kind = args.kind or ("scripted" if args.task == "cartpole_swingup" else "state")
     trainer = None
     if kind == "scripted":

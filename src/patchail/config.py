@@ -47,6 +47,8 @@ class Config:
     image_size: int = _f(84, "rendered image height = width, pixels")
     fast_render: bool = _f(False, "no shadows/reflections/multisampling (changes the images)")
     obs_type: ObsType = _f("pixels", "pixels, or states (low-dimensional observations; for experts)")
+    max_episode_steps: int = _f(20_000, "Atari: agent steps after which an episode is cut (the authors' runs: 20 000); "
+                                        "DMC episodes are always 1000 physics steps")
     # --- run
     seed: int = _f(0, "seed of every random source of the run")
     frames: int = _f(1_000_000, "total environment frames (physics control steps) to train for")
@@ -117,8 +119,6 @@ class Config:
     rot_reward_target: float = _f(10.0, "rot: the OT rewards are scaled once so that the first episode's "
                                         "return has this magnitude")
     # --- evaluation, logging, checkpoints
-    max_episode_steps: int = _f(20_000, "Atari: agent steps after which an episode is cut (the authors' runs: 20 000); "
-                                        "DMC episodes are always 1000 physics steps")
     eval_every_frames: int = _f(20_000, "frames between evaluations (also at frame 0)")
     eval_episodes: int = _f(10, "episodes per evaluation")
     log_every_frames: int = _f(10_000, "frames between train.csv rows")

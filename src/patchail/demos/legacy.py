@@ -105,7 +105,7 @@ def import_atari_pickle(path: str | Path, task: str) -> Demos:
     action and reward of the step that leaves the last kept observation are dropped, as no
     observation follows them. Actions must be indices into the game's minimal action set.
     """
-    from patchail.envs.atari import AtariEnv
+    from patchail.envs.atari import atari_num_actions
 
     path = Path(path)
     data = _load(path)
@@ -118,7 +118,7 @@ def import_atari_pickle(path: str | Path, task: str) -> Demos:
     for name, arr in (("terminals", terminals), ("actions", actions), ("rewards", rewards)):
         if arr.shape != (n, t):
             raise DemoFormatError(f"{path}: {name} must be ({n}, {t}) like the observations, got {arr.shape}")
-    num_actions = len(AtariEnv(task).actions)
+    num_actions = atari_num_actions(task)
     frames, steps, acts, rews = [], [], [], []
     for ep in range(n):
         ends = np.flatnonzero(terminals[ep])

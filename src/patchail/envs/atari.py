@@ -45,6 +45,16 @@ def atari_rom(task: str) -> str:
     return next(v for k, v in available.items() if k.replace("_", "") == game.lower().replace("_", ""))
 
 
+def atari_num_actions(task: str) -> int:
+    """Size of an Atari game's minimal action set (the learner's ``Discrete(n)``)."""
+    from ale_py import ALEInterface, LoggerMode, roms
+
+    ALEInterface.setLoggerMode(LoggerMode.Error)
+    ale = ALEInterface()
+    ale.loadROM(roms.get_rom_path(atari_rom(task)))
+    return len(ale.getMinimalActionSet())
+
+
 def check_task(task: str) -> None:
     """A one-line :class:`UnknownTaskError` unless ``task`` is a DMC task or an Atari game."""
     if is_atari_task(task):

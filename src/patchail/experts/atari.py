@@ -1,9 +1,9 @@
 """Lookahead planners: offline Atari experts that need no training.
 
 The emulator is deterministic once stickiness is drawn in Python (:mod:`patchail.envs.atari`), so
-an expert can *try* each action: clone the emulator, play the candidate action for one agent step
-and a continuation for ``horizon - 1`` more, score what happened, restore, and finally play the
-best candidate for real through :meth:`AtariEnv.step` (which draws the stickiness). Planning
+an expert can *try* each action: clone the emulator, play the candidate action for ``hold`` agent
+steps and a continuation up to ``horizon`` steps in all, score what happened, restore, and finally
+play the best candidate for real through :meth:`AtariEnv.step` (which draws the stickiness). Planning
 touches neither the environment's random generator nor its frames, so a recorded episode is still
 replayed exactly by its seed and actions.
 
@@ -44,7 +44,7 @@ def _pong_track(ram: np.ndarray) -> int:
     return 0 if abs(offset) < 3 else (3 if offset > 0 else 2)
 
 
-#: Continuation policies after a candidate's first step, by name: ``ram -> action index``.
+#: Continuation policies after a candidate's ``hold`` steps, by name: ``ram -> action index``.
 #: ``"repeat"`` keeps the candidate action and a decimal string plays that action index.
 CONTINUATIONS: dict[str, Callable[[np.ndarray], int]] = {"pong_track": _pong_track}
 
@@ -55,7 +55,8 @@ class PlannerParams:
 
     horizon: int = 8  #: agent steps simulated per candidate (the candidate, then the continuation)
     hold: int = 1  #: agent steps the candidate action is held before the continuation takes over
-    continuation: str = "repeat"  #: after the candidate: "repeat" it, an action index ("1"), or a policy of CONTINUATIONS
+    #: after the candidate: "repeat" it, an action index ("1"), or a policy of CONTINUATIONS
+    continuation: str = "repeat"
     candidates: tuple[int, ...] = field(default_factory=tuple)  #: action indices tried (empty: every action)
     discount: float = 0.97  #: discount of rewards inside a rollout
     reward_weight: float = 1000.0  #: weight of the rollout's rewards against the progress term
@@ -136,22 +137,23 @@ class LookaheadPlanner:
 
 
 def planner_params(base: PlannerParams, items: list[str]) -> PlannerParams:
-    """``base`` with ``key=value`` overrides (``patchail expert --set horizon=8``); one-line errors."""
-    from dataclasses import fields, replace
+    """``base`` with ``key=value`` overrides (``patchail expert --set horizon=8``; a tuple as
+    ``candidates=0,2,3``), each read as the type of the value it replaces; one-line errors."""
+    from dataclasses import replace
 
-    kinds = {f.name: f.type for f in fields(PlannerParams)}
     changes = {}
     for item in items:
-        key, sep, raw = item.partition("=")
-        key, raw = key.strip(), raw.strip()
-        if not sep or key not in kinds:
-            raise ValueError(f"planner setting {item!r}: known keys are {', '.join(kinds)} (key=value)")
+        key, sep, raw = (part.strip() for part in item.partition("="))
+        if not sep or not hasattr(base, key):
+            raise ValueError(f"planner setting {item!r}: known keys are {', '.join(asdict(base))} (key=value)")
+        current = getattr(base, key)
         try:
-            kind = kinds[key]
-            changes[key] = (int(raw) if kind == "int" else float(raw) if kind == "float"
-                            else tuple(int(v) for v in raw.split(",") if v) if kind.startswith("tuple") else raw)
+            if isinstance(current, tuple):
+                changes[key] = tuple(int(v) for v in raw.split(",") if v)
+            else:
+                changes[key] = type(current)(raw)
         except ValueError:
-            raise ValueError(f"planner setting {key}: cannot read {raw!r} as {kinds[key]}") from None
+            raise ValueError(f"planner setting {key}: cannot read {raw!r} as {type(current).__name__}") from None
     return replace(base, **changes)
 
 

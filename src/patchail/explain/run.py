@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from gymnasium import spaces
 
 from patchail.config import is_atari_task
 from patchail.errors import PatchailError
@@ -83,9 +84,9 @@ def load_run(run_dir: str | Path, checkpoint: str | Path | None = None):
     cfg = cfg.replace(device="cpu")
     obs_shape = (frame_channels(cfg) * cfg.frame_stack, cfg.image_size, cfg.image_size)
     if is_atari_task(cfg.task):
-        from patchail.envs.atari import AtariEnv
+        from patchail.envs.atari import atari_num_actions
 
-        action_dim = len(AtariEnv(cfg.task).actions)
+        action_dim = atari_num_actions(cfg.task)
     else:
         actor = state["agent"]["actor"]
         last = max((k for k in actor if k.startswith("policy.") and k.endswith(".weight")),
@@ -124,7 +125,7 @@ def collect(cfg, agent, kind: str, steps: int, seed: int, demos_path: str | None
         if kind == "agent":
             action = agent.act(obs, 10**9, eval_mode=True)
         else:
-            action = (rng.integers(env.action_space.n) if is_atari_task(cfg.task)
+            action = (rng.integers(env.action_space.n) if isinstance(env.action_space, spaces.Discrete)
                       else rng.uniform(-1, 1, env.action_space.shape).astype(np.float32))
         obs, _, terminated, truncated, _ = env.step(action)
         seq.append(obs)
