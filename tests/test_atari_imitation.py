@@ -147,13 +147,12 @@ def test_every_method_trains_on_freeway_and_resumes_after_sigkill(method, freewa
                             stderr=subprocess.DEVNULL, env={**os.environ, "OMP_NUM_THREADS": "1"})
     deadline = time.time() + 300
     while not (out / "checkpoint.pt").exists() or frame_of(out) < 160:
-        if proc.poll() is not None:
-            break  # it finished before it could be killed (a fast machine): resuming is then a no-op
+        assert proc.poll() is None, "run ended before it could be killed"
         assert time.time() < deadline
         time.sleep(0.05)
-    if proc.poll() is None:
-        os.kill(proc.pid, signal.SIGKILL)
-        assert proc.wait() == -signal.SIGKILL
+    os.kill(proc.pid, signal.SIGKILL)
+    assert proc.wait() == -signal.SIGKILL  # killed mid-run, after its first checkpoint
+    assert frame_of(out) < 480
     done = run(smoke_cmd(out, method, freeway_demos))
     assert f"done: {method} 480 frames" in done.stdout
     evals = [int(r["frame"]) for r in csv.DictReader(open(out / "eval.csv"))]
