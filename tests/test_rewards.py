@@ -181,6 +181,41 @@ def test_the_paper_penalty_acts_on_a_fresh_patch_discriminator():
     assert pen_mean.item() == 0.0 and pen_sum.item() > 1.0
 
 
+def test_one_sided_penalty_gradient_matches_the_full_double_backward():
+    # the one-sided penalty skips the double-backward graph when every norm is <= 1; with and
+    # without active samples its value and its gradient w.r.t. the weights must equal the
+    # formula computed with the graph built (by hand here)
+    from patchail.networks import to_unit_range
+
+    torch.manual_seed(0)
+    e = torch.randint(0, 256, (6, 3, 16, 16), dtype=torch.uint8)
+    a = torch.randint(0, 256, (6, 3, 16, 16), dtype=torch.uint8)
+    alpha = torch.rand(6)
+    for gain, active in ((1.0, False), (60.0, True)):
+        torch.manual_seed(1)
+        disc = PatchDiscriminator(3, kernel_size=4, channels=(8, 16, 32))
+        with torch.no_grad():
+            disc.net[0].weight.mul_(gain)
+        x_hat = (alpha.view(-1, 1, 1, 1) * to_unit_range(e) + (1 - alpha.view(-1, 1, 1, 1)) * to_unit_range(a))
+        x_hat.requires_grad_(True)
+        (g,) = torch.autograd.grad(disc.logits_from_scaled(x_hat).flatten(1).sum(1).sum(), x_hat, create_graph=True)
+        norm = g.flatten(1).norm(dim=1)
+        assert bool((norm > 1).any()) == active
+        want = 10.0 * ((norm - 1).clamp_min(0) ** 2).mean()
+        want_grads = torch.autograd.grad(want, list(disc.parameters()), allow_unused=True)
+        got, got_norm = gradient_penalty(disc, e, a, alpha=alpha, form="one-sided", output="sum", return_norm=True)
+        assert got.item() == pytest.approx(want.item(), rel=1e-5, abs=0.0)
+        assert got_norm.item() == pytest.approx(norm.mean().item(), rel=1e-5)
+        got_grads = torch.autograd.grad(got, list(disc.parameters()), allow_unused=True) if active else None
+        for i, w in enumerate(want_grads):
+            if active:
+                torch.testing.assert_close(got_grads[i], w, rtol=1e-4, atol=1e-6)
+            else:
+                assert w is None or w.abs().max().item() == 0.0  # inactive: the penalty moves nothing
+        if not active:
+            assert got.item() == 0.0 and not got.requires_grad
+
+
 def test_gradient_penalty_is_per_sample():
     torch.manual_seed(0)
     disc = PatchDiscriminator(6, kernel_size=4)

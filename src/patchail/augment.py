@@ -31,8 +31,10 @@ def random_shift(x: torch.Tensor, pad: int, generator: torch.Generator | None = 
     shifts = torch.randint(-pad, pad + 1, (b, 2), device=x.device, generator=generator)
     rows = (torch.arange(h, device=x.device)[None] + shifts[:, 0:1]).clamp_(0, h - 1)  # (B, H)
     cols = (torch.arange(w, device=x.device)[None] + shifts[:, 1:2]).clamp_(0, w - 1)  # (B, W)
-    x = torch.gather(x, 2, rows[:, None, :, None].expand(b, c, h, w))
-    return torch.gather(x, 3, cols[:, None, None, :].expand(b, c, h, w))
+    # One gather over the flattened image instead of one per axis: a single pass over memory.
+    index = (rows[:, :, None] * w + cols[:, None, :]).view(b, 1, h * w)  # (B, 1, H*W)
+    flat = x.reshape(b, c, h * w)
+    return torch.gather(flat, 2, index.expand(b, c, h * w)).view(b, c, h, w)
 
 
 def random_cutout(x: torch.Tensor, size: int, generator: torch.Generator | None = None) -> torch.Tensor:

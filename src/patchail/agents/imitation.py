@@ -161,7 +161,9 @@ class ImitationAgent:
         n = min(len(expert_pixels), len(agent_pixels))
         xe = self.disc_input(disc_augment(expert_pixels, cfg.disc_aug, self.generator))
         xa = self.disc_input(disc_augment(agent_pixels, cfg.disc_aug, self.generator))
-        ze, za = self.logits(xe), self.logits(xa)
+        # One forward for both sets: the discriminator has no batch statistics, so this is the
+        # same function, with half the kernel launches and better-filled convolutions.
+        ze, za = self.logits(torch.cat([xe, xa])).split([len(xe), len(xa)])
         loss = patch_discriminator_loss(ze, za)
         if cfg.gp_coef > 0:
             with self.learner.autocast():
