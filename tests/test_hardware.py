@@ -42,9 +42,14 @@ def test_a_onednn_cap_below_bf16_means_fp32(tmp_path, monkeypatch):
     assert hw.resolve_precision("auto", "cpu", cpu) == "bf16"
 
 
-def test_cpu_description_names_the_flags_benchmarks_need(tmp_path):
+def test_cpu_description_names_the_flags_benchmarks_need(tmp_path, monkeypatch):
+    monkeypatch.delenv("ONEDNN_MAX_CPU_ISA", raising=False)
+    monkeypatch.delenv("DNNL_MAX_CPU_ISA", raising=False)
     assert cpuinfo(tmp_path, "avx512f amx_bf16").describe() == \
         "Test CPU @ 2.00GHz (AVX-512 yes, AMX-BF16 yes, AVX512-BF16 no)"
+    monkeypatch.setenv("ONEDNN_MAX_CPU_ISA", "avx512_core")  # a measurement that hides AMX says so
+    assert cpuinfo(tmp_path, "avx512f amx_bf16").describe() == \
+        "Test CPU @ 2.00GHz (AVX-512 yes, AMX-BF16 yes, AVX512-BF16 no, oneDNN capped at AVX512_CORE)"
 
 
 def test_auto_device_and_threads(monkeypatch):
@@ -143,3 +148,4 @@ def test_bad_sweep_resources_are_one_line(tmp_path, args, message):
     assert proc.returncode == 2 and message in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
     with pytest.raises(SweepError):
         run_sweep(plan_sweep(["cartpole_swingup"], ["rl"], [1], preset="smoke"), tmp_path / "r2", backend="slurm")
+

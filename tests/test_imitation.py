@@ -120,6 +120,22 @@ def test_relabelled_reward_sums_the_current_discriminator_over_one_step_pairs(me
     assert not torch.allclose(agent.relabel(seq, weights, expert)[0], reward)
 
 
+@pytest.mark.parametrize("method", ["patchail", "patchail-w", "shared-enc", "indep-enc"])
+def test_relabelling_in_chunks_equals_one_forward(method, monkeypatch):
+    # 30 samples x 3 pairs are judged in chunks of 64; a chunk larger than the batch is one forward
+    import patchail.agents.imitation as imitation
+
+    agent, _ = agent_for(method)
+    seq, weights = fake_batch(30)
+    expert = pixels(80, 9, 18)
+    chunked = agent.relabel(seq, weights, expert)
+    monkeypatch.setattr(imitation, "JUDGE_CHUNK", 10_000)
+    whole = agent.relabel(seq, weights, expert)
+    for got, want in zip(chunked, whole):
+        torch.testing.assert_close(got, want, rtol=1e-5, atol=1e-6)
+    assert imitation.in_chunks(lambda x: x * 2, torch.arange(5.0), 2).tolist() == [0, 2, 4, 6, 8]
+
+
 def test_no_pair_judges_the_observation_reached():
     agent, _ = agent_for("patchail", disc_pair=False)
     seq, weights = fake_batch(2, weights=torch.tensor([[1.0, 0.0, 0.0]] * 2))

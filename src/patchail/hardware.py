@@ -26,14 +26,20 @@ class CPUInfo:
     def fast_bf16(self) -> bool:
         """Native bf16 matrix units that oneDNN may use: the flags, unless ``ONEDNN_MAX_CPU_ISA``
         (or ``DNNL_MAX_CPU_ISA``) caps it below them, as when measuring a CPU without them."""
-        cap = (os.environ.get("ONEDNN_MAX_CPU_ISA") or os.environ.get("DNNL_MAX_CPU_ISA") or "").upper()
-        return cap not in NO_BF16_ISA_CAPS and any(f in self.flags for f in BF16_CPU_FLAGS)
+        return onednn_isa_cap() not in NO_BF16_ISA_CAPS and any(f in self.flags for f in BF16_CPU_FLAGS)
 
     def describe(self) -> str:
-        """``model (AVX-512 yes, AMX-BF16 no, AVX512-BF16 no)``: what every benchmark names."""
+        """``model (AVX-512 yes, AMX-BF16 no, AVX512-BF16 no)``: what every benchmark names, plus
+        ``, oneDNN capped at AVX512_CORE`` while ``ONEDNN_MAX_CPU_ISA`` hides instructions."""
         have = lambda flag: "yes" if flag in self.flags else "no"  # noqa: E731
+        cap = onednn_isa_cap()
         return (f"{self.model} (AVX-512 {have('avx512f')}, AMX-BF16 {have('amx_bf16')}, "
-                f"AVX512-BF16 {have('avx512_bf16')})")
+                f"AVX512-BF16 {have('avx512_bf16')}{f', oneDNN capped at {cap}' if cap else ''})")
+
+
+def onednn_isa_cap() -> str:
+    """The instruction-set cap oneDNN runs under (``ONEDNN_MAX_CPU_ISA``, upper case), or ``""``."""
+    return (os.environ.get("ONEDNN_MAX_CPU_ISA") or os.environ.get("DNNL_MAX_CPU_ISA") or "").upper()
 
 
 def cpu_info(cpuinfo: str | Path = "/proc/cpuinfo") -> CPUInfo:
@@ -90,3 +96,4 @@ def resolve_threads(num_threads: int) -> int:
         return len(os.sched_getaffinity(0))
     except AttributeError:  # not Linux
         return os.cpu_count() or 1
+

@@ -29,6 +29,22 @@ from patchail.data.batches import ImitationBatch
 from patchail.rewards import gradient_penalty, patch_discriminator_loss
 
 
+#: Samples per forward when judging without gradients. A CPU forward on the relabelling's 384
+#: frames at once writes 44 MB activations, above glibc's largest mmap threshold (32 MiB): each is
+#: a fresh mapping, page-faulted in on every update. Chunks of 64 stay in reused heap memory and
+#: give the same logits (docs/benchmarks.md: the relabelling in 0.6-0.7x the time).
+JUDGE_CHUNK = 64
+
+
+def in_chunks(fn, x: torch.Tensor, size: int | None = None) -> torch.Tensor:
+    """``fn(x)`` computed on ``size``-sample slices of ``x`` (default :data:`JUDGE_CHUNK`) and
+    concatenated; ``fn`` must treat samples independently."""
+    size = size or JUDGE_CHUNK
+    if len(x) <= size:
+        return fn(x)
+    return torch.cat([fn(part) for part in x.split(size)])
+
+
 class ImitationAgent:
     """A base learner trained by an imitation method. Subclasses are the methods.
 
@@ -120,7 +136,7 @@ class ImitationAgent:
         b, n1 = obs_seq.shape[:2]
         s = obs_seq[:, :-1].reshape(b * (n1 - 1), *obs_seq.shape[2:])
         s2 = obs_seq[:, 1:].reshape(b * (n1 - 1), *obs_seq.shape[2:])
-        return self.logits(self.disc_input(self.pixel_pairs(s, s2)))
+        return self.judged_logits(self.pixel_pairs(s, s2))
 
     def before_update(self, step: int) -> None:
         """Called at the start of every update (shared-enc refreshes its feature processor)."""
@@ -147,6 +163,11 @@ class ImitationAgent:
         if c != obs.shape[1]:
             obs, next_obs = obs[:, -c:], next_obs[:, -c:]
         return torch.cat([obs, next_obs], 1) if self.cfg.disc_pair else next_obs
+
+    @torch.no_grad()
+    def judged_logits(self, pixels: torch.Tensor) -> torch.Tensor:
+        """Logits of :meth:`pixel_pairs` pixels ``(N, C, H, W)`` without gradients, in chunks."""
+        return in_chunks(lambda part: self.logits(self.disc_input(part)), pixels)
 
     def logits(self, x: torch.Tensor) -> torch.Tensor:
         """Discriminator logits: ``(B, P, P)`` patches, or ``(B,)`` for one logit per sample."""
@@ -183,12 +204,12 @@ class ImitationAgent:
     @torch.no_grad()
     def expert_logits(self, expert_pixels: torch.Tensor) -> torch.Tensor | None:
         """The expert pool's logits (unaugmented) for the similarity, or ``None`` if unused."""
-        return self.logits(self.disc_input(expert_pixels)) if self.uses_similarity else None
+        return self.judged_logits(expert_pixels) if self.uses_similarity else None
 
     @torch.no_grad()
     def pair_rewards(self, pixels: torch.Tensor, expert_logits: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
         """The learner's reward ``(N,)`` of each judged pair ``(N, C, H, W)`` and its similarity."""
-        return self.pair_reward(self.logits(self.disc_input(pixels)), expert_logits)
+        return self.pair_reward(self.judged_logits(pixels), expert_logits)
 
     @torch.no_grad()
     def relabel(self, obs_seq: torch.Tensor, pair_weight: torch.Tensor,

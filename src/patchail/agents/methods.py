@@ -14,7 +14,7 @@ import math
 import torch
 
 from patchail.agents.drqv2 import adam
-from patchail.agents.imitation import ImitationAgent
+from patchail.agents.imitation import ImitationAgent, in_chunks
 from patchail.agents.learners import make_encoder, patch_variant
 from patchail.data.batches import ImitationBatch
 from patchail.rewards import (EncoderDiscriminator, LatentDiscriminator, PatchDiscriminator, aggregate_patch_rewards,
@@ -114,7 +114,7 @@ class EncoderAIL(AdversarialImitation):
         b, n1 = obs_seq.shape[:2]
         encoder, head = self.latent_parts()
         with self.learner.autocast():
-            h = encoder(obs_seq.reshape(b * n1, *obs_seq.shape[2:])).view(b, n1, -1)
+            h = in_chunks(encoder, obs_seq.reshape(b * n1, *obs_seq.shape[2:])).view(b, n1, -1)
             x = torch.cat([h[:, :-1], h[:, 1:]], -1) if self.cfg.disc_pair else h[:, 1:]
             return head(x.reshape(b * (n1 - 1), -1).float()).float()
 
