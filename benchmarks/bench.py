@@ -286,10 +286,8 @@ def main() -> None:
 def rows_out(rows, args, results=None) -> None:
     from patchail.hardware import cpu_info
 
-    cap = os.environ.get("ONEDNN_MAX_CPU_ISA")
     print(f"\nMachine: {cpu_info().describe()}, {os.cpu_count()} cores, torch {torch.__version__}, "
-          f"{torch.get_num_threads()} threads, python {platform.python_version()}"
-          + (f"; oneDNN capped at ONEDNN_MAX_CPU_ISA={cap}" if cap else "") + "\n")
+          f"{torch.get_num_threads()} threads, python {platform.python_version()}\n")
     print("| measure | value |\n|---|---|")
     for name, value in rows:
         print(f"| {name} | {value} |")

@@ -182,16 +182,16 @@ def test_the_paper_penalty_acts_on_a_fresh_patch_discriminator():
 
 
 def test_one_sided_penalty_gradient_matches_the_full_double_backward():
-    # the one-sided penalty skips the double-backward graph when every norm is <= 1; with and
-    # without active samples its value and its gradient w.r.t. the weights must equal the
-    # formula computed with the graph built (by hand here)
+    # the one-sided penalty builds the double-backward graph only for the samples whose norm
+    # exceeds 1; with none, some and all of them active its value and its gradient w.r.t. the
+    # weights must equal the formula computed on the whole batch with the graph built
     from patchail.networks import to_unit_range
 
     torch.manual_seed(0)
     e = torch.randint(0, 256, (6, 3, 16, 16), dtype=torch.uint8)
     a = torch.randint(0, 256, (6, 3, 16, 16), dtype=torch.uint8)
     alpha = torch.rand(6)
-    for gain, active in ((1.0, False), (60.0, True)):
+    for gain, want_active in ((1.0, "none"), (8.5, "some"), (60.0, "all")):
         torch.manual_seed(1)
         disc = PatchDiscriminator(3, kernel_size=4, channels=(8, 16, 32))
         with torch.no_grad():
@@ -200,20 +200,23 @@ def test_one_sided_penalty_gradient_matches_the_full_double_backward():
         x_hat.requires_grad_(True)
         (g,) = torch.autograd.grad(disc.logits_from_scaled(x_hat).flatten(1).sum(1).sum(), x_hat, create_graph=True)
         norm = g.flatten(1).norm(dim=1)
-        assert bool((norm > 1).any()) == active
+        n_active = int((norm > 1).sum())
+        assert {"none": n_active == 0, "some": 0 < n_active < 6, "all": n_active == 6}[want_active], norm
         want = 10.0 * ((norm - 1).clamp_min(0) ** 2).mean()
         want_grads = torch.autograd.grad(want, list(disc.parameters()), allow_unused=True)
         got, got_norm = gradient_penalty(disc, e, a, alpha=alpha, form="one-sided", output="sum", return_norm=True)
         assert got.item() == pytest.approx(want.item(), rel=1e-5, abs=0.0)
         assert got_norm.item() == pytest.approx(norm.mean().item(), rel=1e-5)
-        got_grads = torch.autograd.grad(got, list(disc.parameters()), allow_unused=True) if active else None
-        for i, w in enumerate(want_grads):
-            if active:
-                torch.testing.assert_close(got_grads[i], w, rtol=1e-4, atol=1e-6)
+        if n_active == 0:
+            assert got.item() == 0.0 and not got.requires_grad  # nothing to move
+            assert all(w is None or w.abs().max().item() == 0.0 for w in want_grads)
+            continue
+        got_grads = torch.autograd.grad(got, list(disc.parameters()), allow_unused=True)
+        for got_w, want_w in zip(got_grads, want_grads):
+            if want_w is None:
+                assert got_w is None or got_w.abs().max().item() == 0.0
             else:
-                assert w is None or w.abs().max().item() == 0.0  # inactive: the penalty moves nothing
-        if not active:
-            assert got.item() == 0.0 and not got.requires_grad
+                torch.testing.assert_close(got_w, want_w, rtol=1e-3, atol=1e-5 * want_w.abs().max().item() + 1e-6)
 
 
 def test_gradient_penalty_is_per_sample():

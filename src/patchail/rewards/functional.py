@@ -82,23 +82,29 @@ def gradient_penalty(discriminator, expert_x: torch.Tensor, agent_x: torch.Tenso
     alpha = alpha.view(-1, *([1] * (e.dim() - 1))).to(e.dtype)
     x_hat = (alpha * e + (1 - alpha) * a).requires_grad_(True)
 
-    def input_gradient_norms(create_graph: bool) -> torch.Tensor:
-        out = forward(x_hat).float()
+    def input_gradient_norms(x: torch.Tensor, create_graph: bool) -> torch.Tensor:
+        out = forward(x).float()
         if out.dim() > 1:
             out = out.flatten(1).sum(1) if output == "sum" else out.flatten(1).mean(1)  # (B,)
-        (grad,) = torch.autograd.grad(out.sum(), x_hat, create_graph=create_graph)
+        (grad,) = torch.autograd.grad(out.sum(), x, create_graph=create_graph)
         return grad.flatten(1).norm(2, dim=1)  # (B,)
 
     if form == "one-sided" and x_hat.device.type == "cpu" and torch.is_grad_enabled():
-        # A one-sided penalty with every norm <= 1 is exactly 0 and so is its gradient, the
-        # usual case for the mean output (norms ~1e-3). Finding that out without building the
-        # double-backward graph saves about a third of a discriminator step; on a CPU the check
-        # is no device sync. Only when some norm exceeds 1 is the graph built.
-        norm = input_gradient_norms(create_graph=False)
-        if not bool((norm > 1.0).any()):
+        # Only samples with a norm above 1 enter a one-sided penalty (the others add exactly 0,
+        # with zero gradient), and samples do not interact. So find them first without the
+        # double-backward graph, then build it for those samples alone: the same value and
+        # gradient for a fraction of the cost, most of all when no or few samples are active.
+        # On a CPU the data-dependent branch is no device sync.
+        norm = input_gradient_norms(x_hat, create_graph=False)
+        active = (norm > 1.0).nonzero().flatten()
+        if len(active) == 0:
             penalty = torch.zeros((), device=x_hat.device)
-            return (penalty, norm.mean()) if return_norm else penalty
-    norm = input_gradient_norms(create_graph=True)
+        else:
+            x_active = x_hat.detach()[active].requires_grad_(True)
+            excess = input_gradient_norms(x_active, create_graph=True) - 1.0
+            penalty = coef * (excess.clamp_min(0.0) ** 2).sum() / len(norm)
+        return (penalty, norm.mean()) if return_norm else penalty
+    norm = input_gradient_norms(x_hat, create_graph=True)
     excess = norm - 1.0
     if form == "one-sided":
         excess = excess.clamp_min(0.0)
