@@ -236,3 +236,24 @@ def test_an_interrupted_atari_recording_continues_where_it_stopped(freeway_demos
     assert load_demos(out).num_episodes == 2
     with pytest.raises(DemoFormatError, match="already holds other demos"):
         record_atari_demos("freeway", planner, episodes=3, seed=6, max_episode_steps=60, out=out)
+
+
+def test_sweep_and_report_on_an_atari_game(freeway_demos, tmp_path):
+    # a sweep over freeway runs the Dueling DQN learner with and without imitation; the report
+    # draws the game's curves and its table cells are the runs' eval returns
+    out, rep = tmp_path / "sweep", tmp_path / "report"
+    run(PATCHAIL + ["sweep", "--tasks", "freeway", "--methods", "rl,patchail", "--seeds", "1", "--preset", "smoke",
+                    "--frames", "320", "--set", "exploration_steps=40", "--set", "max_episode_steps=40",
+                    "--set", "eval_every_frames=160", "--demos-dir", str(freeway_demos.parent), "--out", str(out),
+                    "--workers", "1"])
+    run(PATCHAIL + ["report", str(out), "--at", "320", "--out", str(rep)])
+    with open(rep / "table.csv", newline="") as fh:
+        rows = {r["method"].split("+")[0]: r for r in csv.DictReader(fh)}
+    assert set(rows) == {"rl", "patchail"}
+    for method, row in rows.items():
+        run_dir = next((out / "freeway").glob(f"{method}+*/seed1"))
+        with open(run_dir / "eval.csv", newline="") as fh:
+            last = [r for r in csv.DictReader(fh) if int(r["frame"]) == 320]
+        assert row["task"] == "freeway" and float(row["mean"]) == pytest.approx(float(last[0]["return"]))
+        assert json.loads((run_dir / "config.json").read_text())["task"] == "freeway"
+    assert (rep / "curves_freeway.png").stat().st_size > 5000

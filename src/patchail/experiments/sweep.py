@@ -131,10 +131,10 @@ def plan_sweep(tasks: list[str], methods: list[str], seeds: list[int], preset: s
             raise SweepError(f"unknown method {m!r}; use {RL} or one of {', '.join(IMITATION_METHODS)}")
     if grid is not None and grid not in GRIDS:
         raise SweepError(f"unknown grid {grid!r}; known grids: {', '.join(GRIDS)}")
-    from patchail.envs import split_task
+    from patchail.envs import check_task
 
     for task in tasks:
-        split_task(task)  # an unknown task: one line listing the known ones, before anything runs
+        check_task(task)  # an unknown task (DMC or Atari): one line listing the known ones, before anything runs
     points = GRIDS[grid] if grid else [{}]
     runs = []
     for task in tasks:
