@@ -1,12 +1,13 @@
 """One imitation update of the `cpu` preset, timed part by part in two source trees, alternating.
 
-    git worktree add /tmp/before <commit>      # or: git archive <commit> | tar -x -C /tmp/before
+    git worktree add /tmp/before <commit>      # or: mkdir /tmp/before; git archive <commit> | tar -x -C /tmp/before
     .venv/bin/python benchmarks/compare_trees.py /tmp/before/src src --precision fp32
     ONEDNN_MAX_CPU_ISA=AVX512_CORE .venv/bin/python benchmarks/compare_trees.py ...   # a CPU without AMX
 
 Each round runs one fresh process per tree (``benchmarks/bench.py``'s
-``patchail_update_parts_ms`` with that tree on ``PYTHONPATH``); the table keeps each tree's best
-round, because the machine's speed drifts, and gives the ratio after / before measured in this run.
+``patchail_update_parts_ms`` with that tree on ``PYTHONPATH``), the trees' order swapped every
+other round; the table keeps each part's fastest time per tree over the rounds, because the
+machine's speed drifts, and gives the ratio after / before measured in this run.
 """
 
 from __future__ import annotations
@@ -47,7 +48,7 @@ def main() -> None:
             parser.error(f"{src} is not a source directory with a patchail package")
     best: dict[str, dict[str, float]] = {"before": {}, "after": {}}
     for r in range(args.rounds):
-        for name in ("before", "after"):
+        for name in (("before", "after") if r % 2 == 0 else ("after", "before")):
             parts = measure(getattr(args, name), args.precision, args.threads, args.reps)
             for part, ms in parts.items():
                 best[name][part] = min(best[name].get(part, ms), ms)
@@ -56,7 +57,7 @@ def main() -> None:
     from patchail.hardware import cpu_info
 
     print(f"\nMachine: {cpu_info().describe()}, {os.cpu_count()} cores, {args.threads} threads, "
-          f"{args.precision}, python {platform.python_version()}; best of {args.rounds} alternating rounds\n")
+          f"{args.precision}, python {platform.python_version()}; fastest of {args.rounds} alternating rounds\n")
     print(f"| part of one update | before ({args.before}) ms | after ({args.after}) ms | after / before |")
     print("|---|---|---|---|")
     for part, before in best["before"].items():

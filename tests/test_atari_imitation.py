@@ -239,21 +239,25 @@ def test_an_interrupted_atari_recording_continues_where_it_stopped(freeway_demos
 
 
 def test_sweep_and_report_on_an_atari_game(freeway_demos, tmp_path):
-    # a sweep over freeway runs the Dueling DQN learner with and without imitation; the report
-    # draws the game's curves and its table cells are the runs' eval returns
+    # a sweep over freeway with and without imitation, and over the same game by its ROM name
+    # (atari/Freeway, two path parts): the report labels each run by its sweep variant, draws
+    # each game's curves, and its table cells are the runs' eval returns
     out, rep = tmp_path / "sweep", tmp_path / "report"
-    run(PATCHAIL + ["sweep", "--tasks", "freeway", "--methods", "rl,patchail", "--seeds", "1", "--preset", "smoke",
-                    "--frames", "320", "--set", "exploration_steps=40", "--set", "max_episode_steps=40",
-                    "--set", "eval_every_frames=160", "--demos-dir", str(freeway_demos.parent), "--out", str(out),
-                    "--workers", "1"])
+    common = ["--seeds", "1", "--preset", "smoke", "--frames", "320", "--set", "exploration_steps=40",
+              "--set", "max_episode_steps=40", "--set", "eval_every_frames=160", "--out", str(out), "--workers", "1"]
+    run(PATCHAIL + ["sweep", "--tasks", "freeway", "--methods", "rl,patchail", "--demos-dir",
+                    str(freeway_demos.parent), *common])
+    run(PATCHAIL + ["sweep", "--tasks", "atari/Freeway", "--methods", "rl", *common])
     run(PATCHAIL + ["report", str(out), "--at", "320", "--out", str(rep)])
     with open(rep / "table.csv", newline="") as fh:
-        rows = {r["method"].split("+")[0]: r for r in csv.DictReader(fh)}
-    assert set(rows) == {"rl", "patchail"}
-    for method, row in rows.items():
-        run_dir = next((out / "freeway").glob(f"{method}+*/seed1"))
+        rows = {(r["task"], r["method"]): r for r in csv.DictReader(fh)}
+    label = "+eval_every_frames=160,exploration_steps=40,max_episode_steps=40"
+    assert set(rows) == {("freeway", "rl" + label), ("freeway", "patchail" + label), ("atari/Freeway", "rl" + label)}
+    for (task, method), row in rows.items():
+        run_dir = out / task / method / "seed1"
         with open(run_dir / "eval.csv", newline="") as fh:
             last = [r for r in csv.DictReader(fh) if int(r["frame"]) == 320]
-        assert row["task"] == "freeway" and float(row["mean"]) == pytest.approx(float(last[0]["return"]))
-        assert json.loads((run_dir / "config.json").read_text())["task"] == "freeway"
+        assert float(row["mean"]) == pytest.approx(float(last[0]["return"]))
+        assert json.loads((run_dir / "config.json").read_text())["task"] == task
     assert (rep / "curves_freeway.png").stat().st_size > 5000
+    assert (rep / "curves_atari_Freeway.png").stat().st_size > 5000

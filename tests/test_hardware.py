@@ -148,4 +148,3 @@ def test_bad_sweep_resources_are_one_line(tmp_path, args, message):
     assert proc.returncode == 2 and message in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
     with pytest.raises(SweepError):
         run_sweep(plan_sweep(["cartpole_swingup"], ["rl"], [1], preset="smoke"), tmp_path / "r2", backend="slurm")
-

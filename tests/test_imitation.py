@@ -128,7 +128,17 @@ def test_relabelling_in_chunks_equals_one_forward(method, monkeypatch):
     agent, _ = agent_for(method)
     seq, weights = fake_batch(30)
     expert = pixels(80, 9, 18)
+    sizes = []  # batch sizes reaching the network that sees the pixels
+    first = agent.latent_parts()[0] if agent.judges_features else agent.disc
+    hook = first.register_forward_pre_hook(lambda mod, args: sizes.append(len(args[0])))
+    monkeypatch.setattr(imitation, "JUDGE_CHUNK", 7)
+    small = agent.relabel(seq, weights, expert)
+    assert sizes and max(sizes) <= 7  # every forward of the relabelling is one chunk
+    hook.remove()
+    monkeypatch.setattr(imitation, "JUDGE_CHUNK", 64)
     chunked = agent.relabel(seq, weights, expert)
+    for got, want in zip(small, chunked):
+        torch.testing.assert_close(got, want, rtol=1e-5, atol=1e-6)
     monkeypatch.setattr(imitation, "JUDGE_CHUNK", 10_000)
     whole = agent.relabel(seq, weights, expert)
     for got, want in zip(chunked, whole):

@@ -219,6 +219,52 @@ def test_one_sided_penalty_gradient_matches_the_full_double_backward():
                 torch.testing.assert_close(got_w, want_w, rtol=1e-3, atol=1e-5 * want_w.abs().max().item() + 1e-6)
 
 
+@pytest.mark.parametrize("case", ["latent", "patch-mean-bf16"])
+def test_one_sided_penalty_on_active_samples_for_callables_and_autocast(case):
+    # the same equality for a plain callable on features (the encoder baselines) and for the
+    # mean output under bf16 autocast (how the cpu preset calls it on an AMX machine)
+    torch.manual_seed(0)
+    if case == "latent":
+        disc = LatentDiscriminator(10, 16, feature_dim=4, pair=False)
+        with torch.no_grad():
+            for m in disc.modules():
+                if isinstance(m, torch.nn.Linear):
+                    m.weight.mul_(3.0)  # norms around 1: some samples active
+        e, a = torch.randn(8, 10), torch.randn(8, 10)
+        forward, x_of = disc, lambda x: x
+        ctx = torch.autocast("cpu", enabled=False)
+    else:
+        disc = PatchDiscriminator(3, kernel_size=4, channels=(8, 16, 32))
+        with torch.no_grad():
+            disc.net[0].weight.mul_(120.0)  # mean-output norms around 1
+        e = torch.randint(0, 256, (8, 3, 16, 16), dtype=torch.uint8)
+        a = torch.randint(0, 256, (8, 3, 16, 16), dtype=torch.uint8)
+        from patchail.networks import to_unit_range
+
+        forward, x_of = disc.logits_from_scaled, to_unit_range
+        ctx = torch.autocast("cpu", dtype=torch.bfloat16)
+    alpha = torch.rand(8)
+    with ctx:
+        w = alpha.view(-1, *([1] * (e.dim() - 1)))
+        x_hat = (w * x_of(e) + (1 - w) * x_of(a)).requires_grad_(True)
+        out = forward(x_hat).float()
+        out = out.flatten(1).mean(1) if out.dim() > 1 else out
+        (g,) = torch.autograd.grad(out.sum(), x_hat, create_graph=True)
+        norm = g.flatten(1).norm(dim=1)
+        want = 10.0 * ((norm - 1).clamp_min(0) ** 2).mean()
+        got = gradient_penalty(disc, e, a, alpha=alpha, form="one-sided", output="mean")
+    n_active = int((norm > 1).sum())
+    assert 0 < n_active, norm
+    assert got.item() == pytest.approx(want.item(), rel=2e-2 if case != "latent" else 1e-5)
+    params = [p for p in disc.parameters() if p.requires_grad]
+    for got_w, want_w in zip(torch.autograd.grad(got, params, allow_unused=True),
+                             torch.autograd.grad(want, params, allow_unused=True)):
+        if want_w is None:
+            continue
+        tol = 5e-2 if case != "latent" else 1e-4
+        torch.testing.assert_close(got_w, want_w, rtol=tol, atol=tol * want_w.abs().max().item() + 1e-6)
+
+
 def test_gradient_penalty_is_per_sample():
     torch.manual_seed(0)
     disc = PatchDiscriminator(6, kernel_size=4)

@@ -38,8 +38,10 @@ class CPUInfo:
 
 
 def onednn_isa_cap() -> str:
-    """The instruction-set cap oneDNN runs under (``ONEDNN_MAX_CPU_ISA``, upper case), or ``""``."""
-    return (os.environ.get("ONEDNN_MAX_CPU_ISA") or os.environ.get("DNNL_MAX_CPU_ISA") or "").upper()
+    """The instruction-set cap oneDNN runs under (``ONEDNN_MAX_CPU_ISA``, upper case), or ``""``
+    where there is none (``ALL`` caps nothing)."""
+    cap = (os.environ.get("ONEDNN_MAX_CPU_ISA") or os.environ.get("DNNL_MAX_CPU_ISA") or "").upper()
+    return "" if cap == "ALL" else cap
 
 
 def cpu_info(cpuinfo: str | Path = "/proc/cpuinfo") -> CPUInfo:
@@ -96,4 +98,3 @@ def resolve_threads(num_threads: int) -> int:
         return len(os.sched_getaffinity(0))
     except AttributeError:  # not Linux
         return os.cpu_count() or 1
-

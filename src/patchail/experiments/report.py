@@ -53,6 +53,11 @@ class Group:
         return [r.evals[frame] for r in self.runs if frame in r.evals]
 
 
+def file_name(task: str) -> str:
+    """A task as part of a file name: ``atari/Breakout`` -> ``atari_Breakout``."""
+    return task.replace("/", "_")
+
+
 def collect_runs(results: str | Path) -> list[Run]:
     """Every run directory (a ``config.json``) under ``results``."""
     runs = []
@@ -65,7 +70,10 @@ def collect_runs(results: str | Path) -> list[Run]:
         method = cfg.get("method", RL)
         # a sweep's layout is task/method[+variant]/seedS (RunSpec.name): its middle part labels the run
         parts = run.relative_to(results).parts
-        in_sweep_layout = len(parts) >= 3 and parts[-3] == cfg["task"] and parts[-1] == f"seed{cfg['seed']}"
+        task_parts = tuple(cfg["task"].split("/"))  # an Atari game by ROM name, atari/<Game>, is two parts
+        k = len(task_parts)
+        in_sweep_layout = (len(parts) >= k + 2 and parts[-2 - k:-2] == task_parts
+                           and parts[-1] == f"seed{cfg['seed']}")
         label = parts[-2] if in_sweep_layout else method
         evals = {}
         for row in read_csv(run / "eval.csv"):
@@ -253,8 +261,8 @@ def write_report(results: str | Path, out: str | Path | None = None, at: list[in
     for task in sorted({r.task for r in runs}):
         task_groups = [g for g in groups.values() if g.task == task]
         png, svg = plot_task(task, task_groups)
-        put(f"curves_{task}.png", png)
-        put(f"curves_{task}.svg", svg)
+        put(f"curves_{file_name(task)}.png", png)
+        put(f"curves_{file_name(task)}.svg", svg)
         similar = [g for g in task_groups if any(r.similarity for r in g.runs)]
         if similar:
             png, svg = plot_task(task, similar, series="similarity")

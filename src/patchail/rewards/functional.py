@@ -96,11 +96,11 @@ def gradient_penalty(discriminator, expert_x: torch.Tensor, agent_x: torch.Tenso
         # gradient for a fraction of the cost, most of all when no or few samples are active.
         # On a CPU the data-dependent branch is no device sync.
         norm = input_gradient_norms(x_hat, create_graph=False)
-        active = (norm > 1.0).nonzero().flatten()
+        active = (~(norm <= 1.0)).nonzero().flatten()  # a NaN norm stays in, as in the formula
         if len(active) == 0:
-            penalty = torch.zeros((), device=x_hat.device)
+            penalty = norm.new_zeros(())
         else:
-            x_active = x_hat.detach()[active].requires_grad_(True)
+            x_active = x_hat[active]  # not detached: inputs that carry gradients keep them
             excess = input_gradient_norms(x_active, create_graph=True) - 1.0
             penalty = coef * (excess.clamp_min(0.0) ** 2).sum() / len(norm)
         return (penalty, norm.mean()) if return_norm else penalty
