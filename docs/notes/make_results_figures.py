@@ -111,7 +111,9 @@ def patchail() -> None:
     fig, ax = plt.subplots(figsize=(7, 4.2))
     for seed, colour in ((1, "tab:blue"), (2, "tab:cyan")):
         ev = read(f"patchail_cpu_cartpole_swingup_pose_w8_200k_seed{seed}_eval.csv")
-        curve(ax, ev["frame"], ev, f"PatchAIL, seed {seed}", colour)
+        curve(ax, ev["frame"], ev, f"PatchAIL, seed {seed} (bf16, AMX)", colour)
+    ev = read("patchail_cpu_cartpole_swingup_fp32_noamx_seed0_eval.csv")
+    curve(ax, ev["frame"], ev, "PatchAIL, seed 0 (fp32, no AMX)", "tab:purple", marker="s")
     references(ax)
     style(ax)
     ax.set_xlim(0, 204_000)
