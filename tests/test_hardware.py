@@ -148,3 +148,19 @@ def test_bad_sweep_resources_are_one_line(tmp_path, args, message):
     assert proc.returncode == 2 and message in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
     with pytest.raises(SweepError):
         run_sweep(plan_sweep(["cartpole_swingup"], ["rl"], [1], preset="smoke"), tmp_path / "r2", backend="slurm")
+
+
+def test_an_agent_built_from_an_unresolved_config_decides_auto(monkeypatch):
+    # the Python API: make_agent on a preset's config with device/precision "auto" gets what the
+    # hardware decides, not a torch error (device) or a silent fp32 (precision)
+    from patchail.agents import make_agent
+
+    monkeypatch.setattr(hw, "cuda_available", lambda: False)
+    for flags, want in (("avx512f amx_bf16", "bf16"), ("avx512f", "fp32")):
+        monkeypatch.setattr(hw, "cpu_info", lambda flags=flags: hw.CPUInfo("Test CPU", frozenset(flags.split())))
+        monkeypatch.delenv("ONEDNN_MAX_CPU_ISA", raising=False)
+        cfg = make_config("smoke", device="auto", precision="auto")
+        agent = make_agent((9, 32, 32), 1, cfg)
+        assert agent.device.type == "cpu" and agent.cfg.precision == want
+        assert make_agent((9, 32, 32), 1, make_config("smoke", method="patchail", device="auto",
+                                                      precision="auto")).learner.cfg.precision == want

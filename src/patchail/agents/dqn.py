@@ -89,7 +89,7 @@ class DuelingDQNAgent:
                    "train/batch_reward")
 
     def __init__(self, obs_shape: tuple[int, ...], n_actions: int, cfg: Config, with_critic: bool = True) -> None:
-        self.cfg = cfg
+        self.cfg = cfg = cfg.resolved()  # device and precision "auto" decided by the hardware
         self.device = torch.device(cfg.device)
         self.n_actions = n_actions
         self.with_critic = with_critic

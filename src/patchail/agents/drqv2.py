@@ -75,7 +75,7 @@ class DrQV2Agent:
                    "train/actor_std", "train/actor_saturation", "train/batch_reward")
 
     def __init__(self, obs_shape: tuple[int, ...], action_dim: int, cfg: Config, with_critic: bool = True) -> None:
-        self.cfg = cfg
+        self.cfg = cfg = cfg.resolved()  # device and precision "auto" decided by the hardware
         self.device = torch.device(cfg.device)
         self.action_dim = action_dim
         self.with_critic = with_critic
