@@ -196,13 +196,13 @@ def test_pair_grid_is_the_papers_ablation_on_the_cpu_preset():
     assert names[0] == "cartpole_swingup/patchail+disc_frames=0,disc_pair=true/seed1"
 
 
-def _fake_run(root, method, seed, sims):
+def _fake_run(root, method, seed, sims, task="cartpole_swingup"):
     """A run directory as `patchail train` leaves it, written by hand: config, eval and train CSVs."""
     from patchail.config import make_config
     from patchail.io import atomic_write_json, write_csv
 
-    run = root / "cartpole_swingup" / method / f"seed{seed}"
-    cfg = make_config("smoke", method=method, seed=seed, frames=2000)
+    run = root / task / method / f"seed{seed}"
+    cfg = make_config("smoke", task=task, method=method, seed=seed, frames=2000)
     atomic_write_json(run / "config.json", cfg.to_dict())
     write_csv(run / "eval.csv", ["frame", "return"], [{"frame": f, "return": 10.0 * f / 1000 + seed} for f in (0, 1000, 2000)])
     write_csv(run / "train.csv", ["frame", "elapsed_s", "similarity"],
@@ -229,3 +229,11 @@ def test_report_draws_similarity_curves_and_the_expert_line(tmp_path):
     only_patchail = tmp_path / "p"
     _fake_run(only_patchail, "patchail", 1, [1.0] * 4)
     assert not any(f.startswith("similarity") for f in write_report(only_patchail)["files"])
+
+
+def test_report_files_of_a_task_named_with_a_slash_lie_in_the_report_folder(tmp_path):
+    # atari/<Game> names a task by its ROM: its curve and similarity files get no subfolder
+    _fake_run(tmp_path, "patchail-w", 1, [0.2, 0.4, 0.6, 0.8], task="atari/Freeway")
+    rep = write_report(tmp_path, out=tmp_path / "rep")
+    for name in ("curves_atari_Freeway.png", "similarity_atari_Freeway.png"):
+        assert name in rep["files"] and (tmp_path / "rep" / name).stat().st_size > 5000

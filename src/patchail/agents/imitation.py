@@ -32,7 +32,7 @@ from patchail.rewards import gradient_penalty, patch_discriminator_loss
 #: Samples per forward when judging without gradients. A CPU forward on the relabelling's 384
 #: frames at once writes 44 MB activations, above glibc's largest mmap threshold (32 MiB): each is
 #: a fresh mapping, page-faulted in on every update. Chunks of 64 stay in reused heap memory and
-#: give the same logits (docs/benchmarks.md: the relabelling in 0.6-0.7x the time).
+#: give the same logits (docs/benchmarks.md, "Four exact speed-ups of the imitation update").
 JUDGE_CHUNK = 64
 
 

@@ -260,14 +260,15 @@ def write_report(results: str | Path, out: str | Path | None = None, at: list[in
 
     for task in sorted({r.task for r in runs}):
         task_groups = [g for g in groups.values() if g.task == task]
+        stem = file_name(task)
         png, svg = plot_task(task, task_groups)
-        put(f"curves_{file_name(task)}.png", png)
-        put(f"curves_{file_name(task)}.svg", svg)
+        put(f"curves_{stem}.png", png)
+        put(f"curves_{stem}.svg", svg)
         similar = [g for g in task_groups if any(r.similarity for r in g.runs)]
         if similar:
             png, svg = plot_task(task, similar, series="similarity")
-            put(f"similarity_{task}.png", png)
-            put(f"similarity_{task}.svg", svg)
+            put(f"similarity_{stem}.png", png)
+            put(f"similarity_{stem}.svg", svg)
     rows = table_rows(groups, at)
     put("table.md", markdown_table(rows, at).encode())
     put("table.csv", csv_table(rows).encode())

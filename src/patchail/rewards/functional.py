@@ -89,7 +89,7 @@ def gradient_penalty(discriminator, expert_x: torch.Tensor, agent_x: torch.Tenso
         (grad,) = torch.autograd.grad(out.sum(), x, create_graph=create_graph)
         return grad.flatten(1).norm(2, dim=1)  # (B,)
 
-    if form == "one-sided" and x_hat.device.type == "cpu" and torch.is_grad_enabled():
+    if form == "one-sided" and x_hat.device.type == "cpu":
         # Only samples with a norm above 1 enter a one-sided penalty (the others add exactly 0,
         # with zero gradient), and samples do not interact. So find them first without the
         # double-backward graph, then build it for those samples alone: the same value and
