@@ -18,7 +18,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from patchail.agents.drqv2 import adam, learner_state_dict, load_learner_state_dict
+from patchail.agents.drqv2 import PersistentLearner, adam
 from patchail.config import Config, parse_schedule
 from patchail.data.batches import ReplayBatch
 from patchail.networks import mlp, orthogonal_init, random_shift, scaled_first_conv, trunk
@@ -75,7 +75,7 @@ class DuelingHead(nn.Module):
         return dueling_q(self.value(x), self.advantage(x))
 
 
-class DuelingDQNAgent:
+class DuelingDQNAgent(PersistentLearner):
     """The Dueling Double DQN learner.
 
     Args:
@@ -200,14 +200,7 @@ class DuelingDQNAgent:
 
     # ------------------------------------------------------------------ persistence
     def persistent_parts(self) -> dict:
-        """Everything a checkpoint holds besides the generator, by name."""
         parts = dict(self.modules())
         if self.with_critic:
             parts.update(encoder_target=self.encoder_target, q_target=self.q_target, opt=self.opt)
         return parts
-
-    def state_dict(self) -> dict:
-        return learner_state_dict(self.persistent_parts(), self.generator)
-
-    def load_state_dict(self, state: dict) -> None:
-        load_learner_state_dict(self.persistent_parts(), self.generator, state)

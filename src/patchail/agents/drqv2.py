@@ -42,22 +42,28 @@ def adam(params, lr: float) -> torch.optim.Adam:
     return torch.optim.Adam(params, lr=lr, fused=True)
 
 
-def learner_state_dict(parts: dict, generator: torch.Generator) -> dict:
-    """A learner's checkpoint state: each of ``parts`` (networks, targets, optimizers by name)
-    and its random generator."""
-    state = {name: part.state_dict() for name, part in parts.items()}
-    state["generator"] = generator.get_state()
-    return state
+class PersistentLearner:
+    """A base learner whose checkpoint state is its :meth:`persistent_parts` (networks, targets,
+    optimizers, by name) plus its random generator."""
+
+    generator: torch.Generator
+
+    def persistent_parts(self) -> dict:
+        """Everything a checkpoint holds besides the generator, by name."""
+        raise NotImplementedError
+
+    def state_dict(self) -> dict:
+        state = {name: part.state_dict() for name, part in self.persistent_parts().items()}
+        state["generator"] = self.generator.get_state()
+        return state
+
+    def load_state_dict(self, state: dict) -> None:
+        for name, part in self.persistent_parts().items():
+            part.load_state_dict(state[name])
+        self.generator.set_state(state["generator"].cpu())  # RNG states are CPU byte tensors
 
 
-def load_learner_state_dict(parts: dict, generator: torch.Generator, state: dict) -> None:
-    """Restore what :func:`learner_state_dict` saved."""
-    for name, part in parts.items():
-        part.load_state_dict(state[name])
-    generator.set_state(state["generator"].cpu())  # RNG states are CPU byte tensors
-
-
-class DrQV2Agent:
+class DrQV2Agent(PersistentLearner):
     """The DrQ-v2 learner.
 
     ``metric_keys`` lists the keys of the dict returned by :meth:`update`.
@@ -251,14 +257,7 @@ class DrQV2Agent:
 
     # ------------------------------------------------------------------ persistence
     def persistent_parts(self) -> dict:
-        """Everything a checkpoint holds besides the generator, by name."""
         parts = dict(self.modules())
         if self.with_critic:
             parts.update(critic_target=self.critic_target, critic_opt=self.critic_opt, actor_opt=self.actor_opt)
         return parts
-
-    def state_dict(self) -> dict:
-        return learner_state_dict(self.persistent_parts(), self.generator)
-
-    def load_state_dict(self, state: dict) -> None:
-        load_learner_state_dict(self.persistent_parts(), self.generator, state)
