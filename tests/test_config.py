@@ -49,7 +49,7 @@ def test_coerce_types():
                                                       ("indep-enc", True, 0)])
 def test_cpu_preset_imitation_defaults(method, pair, frames_seen):
     c = make_config("cpu", method=method)
-    assert (c.frames, c.std_schedule, c.update_every_steps) == (200_000, "linear(1.0,0.1,25000)", 2)
+    assert (c.frames, c.std_schedule, c.update_every_steps) == (200_000, "linear(1.0,0.1,12500)", 2)
     assert (c.disc_pair, c.disc_frames, c.disc_width) == (pair, frames_seen, 8)
     # explicit values win over the preset's method defaults; other presets and rl keep theirs
     assert make_config("cpu", method=method, frames=5000, disc_pair=True, disc_frames=0).frames == 5000
