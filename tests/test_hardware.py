@@ -74,6 +74,13 @@ def test_default_preset_follows_cuda(monkeypatch):
     lines = run_header("cpu", make_config("cpu").resolved())
     assert lines[0].startswith("patchail: preset cpu, device cpu, precision ") and "AVX-512" in lines[0]
     assert "changes the method" in lines[1] and "docs/presets.md" in lines[1]
+    # the note names what this run's method gets: the pose discriminator only where there is one
+    note = run_header("cpu", make_config("cpu", method="patchail").resolved())[1]
+    assert "the pose discriminator" in note and "64 px images, action repeat 8" in note
+    assert "pose" not in run_header("cpu", make_config("cpu", method="shared-enc").resolved())[1]
+    assert "pose" not in lines[1]  # rl
+    atari = run_header("cpu", make_config("cpu", task="freeway").resolved())[1]
+    assert "batch 32" in atari and "px" not in atari
     assert len(run_header("paper", make_config("paper").resolved())) == 1
 
 

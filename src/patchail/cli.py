@@ -69,9 +69,18 @@ def _config_from_args(args, **flag_overrides) -> "Config":  # noqa: F821
     return make_config(args.preset, **overrides)
 
 
-#: What the first output line of a ``cpu``-preset run says about the method it changes.
-CPU_PRESET_NOTE = ("the cpu preset changes the method to fit 2 CPU cores (the pose discriminator, smaller networks, "
-                   "64 px images, action repeat 8); see docs/presets.md")
+def cpu_preset_note(cfg) -> str:
+    """The header line of a ``cpu``-preset run: what the preset changes in this run's method."""
+    from patchail.config import is_atari_task
+
+    pose = cfg.method != "rl" and not cfg.disc_pair and cfg.disc_frames == 1  # the cpu patch methods' discriminator
+    if is_atari_task(cfg.task):
+        changes = [f"batch {cfg.batch_size}", f"an update every {cfg.update_every_steps} agent steps",
+                   f"{cfg.frames:,} frames"]
+    else:
+        changes = (["the pose discriminator"] if pose else []) + [
+            "smaller networks", f"{cfg.image_size} px images", f"action repeat {cfg.action_repeat}"]
+    return f"the cpu preset changes the method to fit 2 CPU cores ({', '.join(changes)}); see docs/presets.md"
 
 
 def run_header(preset: str, cfg) -> list[str]:
@@ -81,7 +90,7 @@ def run_header(preset: str, cfg) -> list[str]:
     lines = [f"patchail: preset {preset}, device {cfg.device}, precision {cfg.precision}, {cfg.num_threads} threads "
              f"on {cpu_info().describe()}"]
     if preset == "cpu":
-        lines.append(f"patchail: {CPU_PRESET_NOTE}")
+        lines.append(f"patchail: {cpu_preset_note(cfg)}")
     return lines
 
 
