@@ -12,7 +12,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from patchail.config import PRESETS, ConfigError, coerce, field_docs, field_types, literal_choices, make_config, train_flags
+from patchail.config import (PRESETS, ConfigError, coerce, field_docs, field_types, is_atari_task, literal_choices,
+                             make_config, train_flags)
 from patchail.errors import PatchailError
 
 
@@ -71,13 +72,11 @@ def _config_from_args(args, **flag_overrides) -> "Config":  # noqa: F821
 
 def cpu_preset_note(cfg) -> str:
     """The header line of a ``cpu``-preset run: what the preset changes in this run's method."""
-    from patchail.config import is_atari_task
-
-    pose = cfg.method != "rl" and not cfg.disc_pair and cfg.disc_frames == 1  # the cpu patch methods' discriminator
     if is_atari_task(cfg.task):
         changes = [f"batch {cfg.batch_size}", f"an update every {cfg.update_every_steps} agent steps",
                    f"{cfg.frames:,} frames"]
     else:
+        pose = cfg.method != "rl" and not cfg.disc_pair and cfg.disc_frames == 1  # the cpu patch methods'
         changes = (["the pose discriminator"] if pose else []) + [
             "smaller networks", f"{cfg.image_size} px images", f"action repeat {cfg.action_repeat}"]
     return f"the cpu preset changes the method to fit 2 CPU cores ({', '.join(changes)}); see docs/presets.md"
