@@ -76,7 +76,9 @@ def cpu_preset_note(cfg) -> str:
         changes = [f"batch {cfg.batch_size}", f"an update every {cfg.update_every_steps} agent steps",
                    f"{cfg.frames:,} frames"]
     else:
-        pose = cfg.method != "rl" and not cfg.disc_pair and cfg.disc_frames == 1  # the cpu patch methods'
+        from patchail.agents.registry import is_imitation
+
+        pose = is_imitation(cfg.method) and not cfg.disc_pair and cfg.disc_frames == 1  # the cpu patch methods'
         changes = (["the pose discriminator"] if pose else []) + [
             "smaller networks", f"{cfg.image_size} px images", f"action repeat {cfg.action_repeat}"]
     return f"the cpu preset changes the method to fit 2 CPU cores ({', '.join(changes)}); see docs/presets.md"
