@@ -96,7 +96,8 @@ def drqv2() -> None:
     runs = [("seed 1 (bf16, AMX)", "drqv2_cpu_cartpole_swingup_repeat8_lr5e-4_preact1e-3_seed1_eval.csv", "tab:blue"),
             ("seed 2 (bf16, AMX, stopped at 60K)", "drqv2_cpu_cartpole_swingup_repeat8_lr5e-4_preact1e-3_seed2_eval_partial.csv",
              "tab:orange"),
-            ("seed 1 (fp32, no AMX)", "drqv2_cpu_cartpole_swingup_fp32_noamx_seed1_eval.csv", "tab:purple")]
+            ("seed 1 (fp32, no AMX)", "drqv2_cpu_cartpole_swingup_fp32_noamx_seed1_eval.csv", "tab:purple"),
+            ("seed 2 (fp32, no AMX)", "drqv2_cpu_cartpole_swingup_fp32_noamx_seed2_eval.csv", "tab:green")]
     for label, name, colour in runs:
         ev = read(name)
         curve(ax, ev["frame"], ev, label, colour)
