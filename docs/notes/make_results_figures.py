@@ -113,7 +113,9 @@ def patchail() -> None:
     fig, ax = plt.subplots(figsize=(7, 4.2))
     for seed, colour in ((0, "tab:purple"), (1, "tab:blue"), (2, "tab:cyan")):
         ev = read(f"patchail_cpu_cartpole_swingup_std12500_seed{seed}_eval.csv")
-        curve(ax, ev["frame"], ev, f"PatchAIL, seed {seed}", colour)
+        curve(ax, ev["frame"], ev, f"PatchAIL, seed {seed}, bf16 (AMX)", colour)
+    ev = read("patchail_cpu_cartpole_swingup_std12500_fp32_noamx_seed0_eval.csv")
+    ax.plot(ev["frame"], ev["return"], color="tab:purple", linestyle="--", marker=".", label="seed 0, fp32 (no AMX)")
     ax.axhline(400, color="gray", linestyle=":", linewidth=1, label="400")
     references(ax)
     style(ax)
