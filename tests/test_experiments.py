@@ -29,6 +29,10 @@ def test_seeds_and_plan():
     grid = plan_sweep(["cartpole_swingup"], ["patchail"], [1], preset="smoke", grid="kernel-size")
     assert [r.name for r in grid][0] == "cartpole_swingup/patchail+disc_kernel_size=1/seed1"
     assert len(grid) == len(GRIDS["kernel-size"]) == 6
+    # the BC-augmented grid: annealed BC for the AIL methods; rot keeps its own BC term, 1 demo for both
+    bc = {r.method: dict(r.overrides) for r in plan_sweep(["cartpole_swingup"], ["patchail", "rot"], [1],
+                                                          preset="smoke", grid="bc-augmented")}
+    assert bc == {"patchail": {"bc_weight": 1.0, "episodes": 1}, "rot": {"episodes": 1}}
     with pytest.raises(SweepError, match="unknown method 'gail'"):
         plan_sweep(TASKS, ["gail"], [1])
     from patchail.envs import UnknownTaskError

@@ -76,6 +76,8 @@ class ImitationAgent:
     #: Rewards are computed per finished episode and written into replay (:meth:`episode_rewards`);
     #: the replay then samples finished episodes only.
     rewards_at_episode_end: ClassVar[bool] = False
+    #: Config keys the method does not read; a sweep grid leaves them out of its runs (and names).
+    ignored_keys: ClassVar[tuple[str, ...]] = ()
     #: Config values the method brings, from the paper's table (an explicit value wins).
     defaults: ClassVar[dict] = {}
     #: Config changes per preset for the DMC tasks (docs/presets.md says why each exists).

@@ -250,6 +250,8 @@ class ROT(ImitationAgent):
     has_discriminator = False
     needs_expert_actions = True
     rewards_at_episode_end = True
+    # its BC term is Q-filtered (rot_alpha), not the annealed one of the AIL methods
+    ignored_keys = ("bc_weight", "bc_anneal_steps")
     # the pretrained policy explores from the first step (no uniform random phase)
     defaults = {"exploration_steps": 0}
     preset_defaults = {"cpu": {**_CPU_UPDATE_EVERY["cpu"], "rot_bc_pretrain_steps": 2_000},

@@ -118,7 +118,7 @@ def plan_sweep(tasks: list[str], methods: list[str], seeds: list[int], preset: s
                demos_dir: str | None = None, device: str | None = None) -> list[RunSpec]:
     """Every (task, method, seed, grid point) run, with the config of each validated up front.
     ``device`` (``--device``) is the same as ``sets={"device": ...}``: it reaches every run."""
-    from patchail.agents.registry import IMITATION_METHODS, is_imitation
+    from patchail.agents.registry import IMITATION_METHODS, is_imitation, method_class
     from patchail.config import RL
 
     if device is not None:
@@ -142,9 +142,11 @@ def plan_sweep(tasks: list[str], methods: list[str], seeds: list[int], preset: s
         if demos_dir is not None and (Path(demos_dir) / f"{task}.npz").is_file():
             demos = str((Path(demos_dir) / f"{task}.npz").resolve())
         for method in methods:
+            imitation = is_imitation(method)
+            ignored = method_class(method).ignored_keys if imitation else ()
             for point in points:
-                overrides = {**(sets or {}), **point}
-                imitation = is_imitation(method)
+                # a grid value the method does not read would only mislabel its run
+                overrides = {**(sets or {}), **{k: v for k, v in point.items() if k not in ignored}}
                 specs = [RunSpec(task, method, seed, preset, frames, tuple(sorted(overrides.items())),
                                  demos if imitation else None) for seed in seeds]
                 specs[0].config()  # a bad value fails here, before anything runs
