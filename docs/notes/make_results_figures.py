@@ -52,8 +52,8 @@ def minutes_at(frames: np.ndarray, train: dict[str, np.ndarray]) -> np.ndarray:
     return out / 60
 
 
-def curve(ax, x, ev, label, colour, marker="o", band=True):
-    ax.plot(x, ev["return"], "-", color=colour, label=label, marker=marker, markersize=3.5, linewidth=1.6)
+def curve(ax, x, ev, label, colour, marker="o", band=True, linestyle="-"):
+    ax.plot(x, ev["return"], linestyle, color=colour, label=label, marker=marker, markersize=3.5, linewidth=1.6)
     if band:  # spread of the 5 evaluation episodes, not of seeds
         ax.fill_between(x, ev["return"] - ev["return_std"], ev["return"] + ev["return_std"],
                         color=colour, alpha=0.12, linewidth=0)
@@ -115,7 +115,7 @@ def patchail() -> None:
         ev = read(f"patchail_cpu_cartpole_swingup_std12500_seed{seed}_eval.csv")
         curve(ax, ev["frame"], ev, f"PatchAIL, seed {seed}, bf16 (AMX)", colour)
     ev = read("patchail_cpu_cartpole_swingup_std12500_fp32_noamx_seed0_eval.csv")
-    ax.plot(ev["frame"], ev["return"], color="tab:purple", linestyle="--", marker=".", label="seed 0, fp32 (no AMX)")
+    curve(ax, ev["frame"], ev, "seed 0, fp32 (no AMX)", "tab:purple", marker=".", band=False, linestyle="--")
     ax.axhline(400, color="gray", linestyle=":", linewidth=1, label="400")
     references(ax)
     style(ax)
