@@ -347,3 +347,13 @@ def test_view_errors_are_one_line(tmp_path):
                            (["--out", str(tmp_path / "a.png"), "--episode", "99"], "episode 99 out of range")):
         out = subprocess.run(cli + extra, capture_output=True, text=True, timeout=120)
         assert out.returncode == 2 and message in out.stderr and "Traceback" not in out.stderr
+
+
+def test_cli_json_into_a_closed_pipe_stops_quietly():
+    """`patchail demos info --json | head -c 10`: the reader leaves early, no traceback."""
+    cli = [sys.executable, "-m", "patchail.cli", "demos", "info", "--task", "freeway", "--json"]
+    proc = subprocess.Popen(cli, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc.stdout.close()  # the reader goes away before the JSON is written out
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=120) in (0, 141), err
+    assert "Traceback" not in err and "BrokenPipe" not in err, err

@@ -9,6 +9,7 @@ status 2, never a traceback. The flags of ``train`` and their choices come from 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -514,6 +515,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"patchail {args.command}: interrupted; run the same command again to resume "
               "from the last checkpoint", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # The reader of stdout went away (`patchail demos info --json | head`): stop quietly, and
+        # point stdout at devnull so that the interpreter's final flush does not raise again.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
 
 
 if __name__ == "__main__":
