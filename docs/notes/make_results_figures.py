@@ -27,6 +27,8 @@ DOCS = Path(__file__).resolve().parents[1]
 RESULTS, IMAGES = DOCS / "results", DOCS / "images"
 PAPER_EXPERT = 859.0  # the paper's DrQ-v2 expert on cartpole_swingup, Table 1
 DEMOS_RETURN = 780.7  # the bundled demos (scripted swing-up + LQR), docs/demos.md
+FREEWAY_DEMOS = 27.2  # the bundled Freeway demos, docs/demos.md
+FREEWAY_ALWAYS_UP = 22  # a policy that only presses UP, measured on this protocol
 BUDGET_MIN = 90  # --minutes of benchmarks/learning_check.sh
 
 # one colour per method, the same in every figure
@@ -185,9 +187,48 @@ def penalty_forms() -> None:
     save(fig, "results_gp_forms_cpu_cartpole_swingup.png")
 
 
+def episode_returns(train: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """(frame, return) of each finished training episode: train.csv repeats an episode's return
+    on every row until the next episode ends."""
+    ok = ~np.isnan(train["episode_return"])
+    frames, episodes, returns = train["frame"][ok], train["episode"][ok], train["episode_return"][ok]
+    first = np.r_[True, episodes[1:] != episodes[:-1]]
+    return frames[first], returns[first]
+
+
+def freeway() -> None:
+    fig, (evals, training) = plt.subplots(1, 2, figsize=(12, 4.2), sharey=True)
+    runs = [("Dueling DQN, true reward, seed 0", "dqn_cpu_freeway_fp32_noamx_seed0", "black", "s")]
+    runs += [(f"PatchAIL from 20 demos, seed {seed}", f"patchail_cpu_freeway_fp32_noamx_seed{seed}", colour, "o")
+             for seed, colour in ((0, "tab:blue"), (1, "tab:cyan"))]
+    for label, stem, colour, marker in runs:
+        if not (RESULTS / f"{stem}_eval.csv").exists():
+            continue
+        ev, train = read(f"{stem}_eval.csv"), read(f"{stem}_train.csv")
+        curve(evals, ev["frame"], ev, label, colour, marker, band=False)
+        f, r = episode_returns(train)
+        training.plot(f, r, color=colour, marker=marker, markersize=3, linewidth=1, label=label)
+    for ax in (evals, training):
+        ax.axhline(FREEWAY_DEMOS, color="tab:brown", linestyle="--", linewidth=1,
+                   label=f"bundled demos ({FREEWAY_DEMOS})")
+        ax.axhline(FREEWAY_ALWAYS_UP, color="gray", linestyle=":", linewidth=1,
+                   label=f"always UP (about {FREEWAY_ALWAYS_UP})")
+        style(ax)
+        ax.set_ylim(0, 34)
+        ax.set_xlim(0, 404_000)
+        ax.set_xlabel("emulator frames (4 per agent step)")
+    evals.set_title("evaluation: greedy, mean of 3 games")
+    training.set_ylabel("training game return (true reward)")
+    training.set_title("training games (epsilon-greedy)")
+    evals.legend(loc="upper left", fontsize=8)
+    fig.suptitle("Freeway, cpu preset, fp32 (no AMX), one thread")
+    save(fig, "results_freeway_cpu.png")
+
+
 if __name__ == "__main__":
     IMAGES.mkdir(exist_ok=True)
     drqv2()
     patchail()
     methods()
     penalty_forms()
+    freeway()
