@@ -26,6 +26,23 @@ def test_encoder_geometry_matches_paper():
     assert out.shape == (2, 39200)
 
 
+@pytest.mark.parametrize("size,strides,side", [(64, (2, 1, 1, 1), 25), (64, (2, 2, 1, 1), 11), (84, (2, 2, 1, 1), 16),
+                                               (23, (2, 2, 1, 1), 1)])
+def test_encoder_strides_set_the_feature_map(size, strides, side):
+    # by hand: 64 -> 31 -> 15 -> 13 -> 11 and 84 -> 41 -> 20 -> 18 -> 16 with strides 2,2,1,1
+    enc = Encoder(9, size, strides=strides)
+    assert enc.feature_map == (32, side, side) and enc.repr_dim == 32 * side * side
+    assert enc(torch.zeros(2, 9, size, size, dtype=torch.uint8)).shape == (2, 32 * side * side)
+    assert [c.stride for c in enc.convs if isinstance(c, torch.nn.Conv2d)] == [(s, s) for s in strides]
+
+
+def test_learners_build_the_configured_encoder():
+    cfg = small_cfg(encoder_strides="2,2,1,1", image_size=32)  # 32 -> 15 -> 7 -> 5 -> 3
+    agent = DrQV2Agent((9, 32, 32), 1, cfg)
+    assert agent.encoder.feature_map == (cfg.encoder_channels, 3, 3)
+    agent.update(fixed_batch(size=32), 0)
+
+
 @pytest.mark.parametrize("padding", [0, 1])
 def test_folded_input_scaling_is_exact(padding):
     torch.manual_seed(0)

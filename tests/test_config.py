@@ -22,10 +22,23 @@ def test_paper_preset_matches_hyperparameter_table():
     ("precision", "fp16", "'precision'"),
     ("std_schedule", "linear(1,2)", "'std_schedule'"),
     ("device", "tpu", "'device'"),
+    ("encoder_strides", "2,2,1", "'encoder_strides'.*four positive integers"),
+    ("disc_strides", "2,x,1,1", "'disc_strides'.*four positive integers"),
+    ("encoder_strides", "2,0,1,1", "'encoder_strides'"),
 ])
 def test_bad_values_name_the_key(key, value, msg):
     with pytest.raises(ConfigError, match=msg):
         make_config("smoke", **{key: value})
+
+
+def test_image_size_must_fit_the_encoder_strides():
+    # 2,1,1,1 (DrQ-v2) maps 15 px to a 1x1 feature map; a second stride of 2 needs 23 px
+    assert make_config("smoke", image_size=15).validate()
+    make_config("smoke", image_size=23, encoder_strides="2,2,1,1")
+    with pytest.raises(ConfigError, match="'image_size' must be >= 23 .*encoder_strides 2,2,1,1, got 22"):
+        make_config("smoke", image_size=22, encoder_strides="2,2,1,1")
+    with pytest.raises(ConfigError, match="'image_size' must be >= 15"):
+        make_config("smoke", image_size=14)
 
 
 def test_unknown_key_and_preset():

@@ -40,6 +40,28 @@ def test_atari_variant():
     assert disc(torch.zeros(1, 8, 84, 84)).shape == (1, 19, 19)
 
 
+def test_disc_strides_replace_the_domains_strides():
+    # DMC at 64 px: 64 -> 32 -> 31 -> 30 -> 29 (kernel 4, padding 1, strides 2,1,1,1);
+    # strides 2,2,1,1: 64 -> 32 -> 16 -> 15 -> 14, receptive field 4 + 3*2 + 3*4 + 3*4 = 34
+    assert patch_grid(PatchDiscriminator(3), 64) == (29, 22)
+    disc = PatchDiscriminator(3, strides=(2, 2, 1, 1))
+    assert patch_grid(disc, 64) == (14, 34)
+    assert disc(torch.zeros(2, 3, 64, 64, dtype=torch.uint8)).shape == (2, 14, 14)
+    with pytest.raises(ValueError, match="four integers"):
+        PatchDiscriminator(3, strides=(2, 2))
+
+
+def test_patch_methods_build_the_configured_discriminator():
+    from patchail.agents import make_agent
+    from patchail.config import make_config
+
+    cfg = make_config("smoke", method="patchail", disc_strides="2,2,1,1")
+    agent = make_agent((9, cfg.image_size, cfg.image_size), 1, cfg)
+    assert [layer.stride for layer in agent.disc.layers] == [2, 2, 1, 1]
+    assert [layer.stride for layer in make_agent((9, cfg.image_size, cfg.image_size), 1,
+                                                 make_config("smoke", method="patchail")).disc.layers] == [2, 1, 1, 1]
+
+
 def test_patch_box_is_the_true_receptive_field():
     # Perturb one pixel: exactly the patches whose box contains it change.
     torch.manual_seed(0)

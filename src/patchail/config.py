@@ -66,6 +66,7 @@ class Config:
     feature_dim: int = _f(50, "trunk output (Linear -> LayerNorm -> Tanh) width")
     hidden_dim: int = _f(1024, "actor/critic MLP width")
     encoder_channels: int = _f(32, "channels of each encoder conv layer")
+    encoder_strides: str = _f("2,1,1,1", "strides of the pixel encoder's four 3x3 convolutions (DrQ-v2's: 2,1,1,1)")
     critic_tau: float = _f(0.01, "soft-update rate of the target critic")
     std_schedule: str = _f("linear(1.0,0.1,500000)", "exploration std (DrQ-v2) or epsilon (Dueling DQN): a float or "
                                                           "linear(init,final,agent_steps)")
@@ -82,6 +83,8 @@ class Config:
     disc_kernel_size: int = _f(4, "patch discriminator kernel size (1: pixel-level patches)", flag="kernel-size",
                                grid="kernel-size", grid_values=(1, 2, 3, 4, 5, 8))
     disc_width: int = _f(32, "patch discriminator channels (w, 2w, 4w, 1); the paper's is 32")
+    disc_strides: str = _f("", "strides of the patch discriminator's four convolutions (empty: the paper's, "
+                               "2,1,1,1 on DMC and 2,2,1,1 on Atari)")
     # the pair grid: whole frame stacks (disc_frames=0), the paper's ablation on every preset
     disc_pair: bool = _f(True, "discriminator judges (s, s') pairs; false: the observation reached, s'",
                          grid="pair", grid_values=(True, False), grid_with={"disc_frames": 0})
@@ -145,8 +148,16 @@ class Config:
                     "stop_return", "max_minutes"]:
             if getattr(self, key) < 0:
                 raise ConfigError(f"config key {key!r} must be >= 0, got {getattr(self, key)!r}")
-        if self.obs_type == "pixels" and self.image_size < 15:
-            raise ConfigError(f"config key 'image_size' must be >= 15 for the pixel encoder, got {self.image_size}")
+        for key in ("encoder_strides", "disc_strides"):
+            if key == "encoder_strides" or getattr(self, key):
+                try:
+                    parse_strides(getattr(self, key))
+                except ValueError as exc:
+                    raise ConfigError(f"config key {key!r}: {exc}") from None
+        smallest = smallest_encoder_input(parse_strides(self.encoder_strides))
+        if self.obs_type == "pixels" and self.image_size < smallest:
+            raise ConfigError(f"config key 'image_size' must be >= {smallest} for the pixel encoder with "
+                              f"encoder_strides {self.encoder_strides}, got {self.image_size}")
         if self.replay_capacity < self.frame_stack + self.nstep + 1:
             raise ConfigError(f"config key 'replay_capacity' must be >= frame_stack + nstep + 1, "
                               f"got {self.replay_capacity}")
@@ -235,6 +246,30 @@ def grids() -> dict[str, list[dict[str, Any]]]:
             values = f.metadata["grid_values"] or literal_choices()[f.name]
             out[f.metadata["grid"]] = [{f.name: v, **f.metadata["grid_with"]} for v in values]
     return out
+
+
+def parse_strides(spec: str) -> tuple[int, int, int, int]:
+    """``"2,1,1,1"`` -> ``(2, 1, 1, 1)``: the strides of a four-layer conv stack."""
+    parts = [p.strip() for p in str(spec).split(",")]
+    if len(parts) != 4 or not all(p.isdigit() and int(p) >= 1 for p in parts):
+        raise ValueError(f"expected four positive integers separated by commas, like 2,1,1,1; got {spec!r}")
+    return tuple(int(p) for p in parts)  # type: ignore[return-value]
+
+
+def encoder_side(image_size: int, strides: tuple[int, ...], kernel: int = 3) -> int:
+    """Side of the pixel encoder's last feature map (unpadded ``kernel`` x ``kernel`` convolutions)."""
+    side = image_size
+    for stride in strides:
+        side = (side - kernel) // stride + 1 if side >= kernel else 0
+    return side
+
+
+def smallest_encoder_input(strides: tuple[int, ...]) -> int:
+    """The smallest image side the encoder with these strides maps to at least one feature."""
+    size = 3
+    while encoder_side(size, strides) < 1:
+        size += 1
+    return size
 
 
 def parse_schedule(spec: str):

@@ -13,6 +13,7 @@ from torch import nn
 import torch.nn.functional as F
 
 from patchail.augment import random_shift  # noqa: F401  (re-exported: the learner's augmentation)
+from patchail.config import encoder_side
 
 
 def orthogonal_init(module: nn.Module) -> None:
@@ -34,19 +35,26 @@ def to_unit_range(obs: torch.Tensor) -> torch.Tensor:
 
 
 class Encoder(nn.Module):
-    """Conv encoder: ``(B, C, H, W)`` pixels -> ``(B, repr_dim)`` features."""
+    """Conv encoder: ``(B, C, H, W)`` pixels -> ``(B, repr_dim)`` features.
 
-    def __init__(self, in_channels: int, image_size: int, channels: int = 32) -> None:
+    Four unpadded 3x3 convolutions of ``channels`` filters with ReLUs. DrQ-v2's strides are
+    ``(2, 1, 1, 1)``; a second stride of 2 quarters the cost of the last three layers and the
+    feature count (the ``cpu`` preset's choice on CPUs without AMX, docs/presets.md).
+    """
+
+    def __init__(self, in_channels: int, image_size: int, channels: int = 32,
+                 strides: tuple[int, ...] = (2, 1, 1, 1)) -> None:
         super().__init__()
-        self.convs = nn.Sequential(
-            nn.Conv2d(in_channels, channels, 3, stride=2), nn.ReLU(),
-            nn.Conv2d(channels, channels, 3, stride=1), nn.ReLU(),
-            nn.Conv2d(channels, channels, 3, stride=1), nn.ReLU(),
-            nn.Conv2d(channels, channels, 3, stride=1), nn.ReLU(),
-        )
-        side = (image_size - 3) // 2 + 1 - 6
+        if len(strides) != 4 or min(strides) < 1:
+            raise ValueError(f"strides must be four integers >= 1, got {strides!r}")
+        layers: list[nn.Module] = []
+        for n, stride in enumerate(strides):
+            layers += [nn.Conv2d(in_channels if n == 0 else channels, channels, 3, stride=stride), nn.ReLU()]
+        self.convs = nn.Sequential(*layers)
+        side = encoder_side(image_size, tuple(strides))
         if side < 1:
-            raise ValueError(f"image_size {image_size} is too small for the encoder")
+            raise ValueError(f"image_size {image_size} is too small for the encoder with strides {tuple(strides)}")
+        self.strides = tuple(strides)
         self.feature_map = (channels, side, side)
         self.repr_dim = channels * side * side
         self.apply(orthogonal_init)

@@ -20,7 +20,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from patchail.config import Config, parse_schedule
+from patchail.config import Config, parse_schedule, parse_strides
 from patchail.data.batches import ReplayBatch
 from patchail.networks import Actor, Critic, Encoder, IdentityEncoder, random_shift
 
@@ -90,7 +90,8 @@ class DrQV2Agent(PersistentLearner):
             if len(obs_shape) == 1:
                 self.encoder = IdentityEncoder(obs_shape[0]).to(self.device)
             else:
-                self.encoder = Encoder(obs_shape[0], obs_shape[1], cfg.encoder_channels).to(self.device)
+                self.encoder = Encoder(obs_shape[0], obs_shape[1], cfg.encoder_channels,
+                                       parse_strides(cfg.encoder_strides)).to(self.device)
             repr_dim = self.encoder.repr_dim
             self.actor = Actor(repr_dim, action_dim, cfg.feature_dim, cfg.hidden_dim).to(self.device)
             if with_critic:

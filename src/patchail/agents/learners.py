@@ -15,7 +15,7 @@ import torch
 
 from patchail.agents.dqn import DuelingDQNAgent, NatureEncoder
 from patchail.agents.drqv2 import DrQV2Agent
-from patchail.config import Config, is_atari_task
+from patchail.config import Config, is_atari_task, parse_strides
 from patchail.networks import Encoder
 
 #: Learners by name.
@@ -37,10 +37,15 @@ def make_encoder(obs_shape: tuple[int, ...], cfg: Config) -> torch.nn.Module:
     indep-enc's discriminator owns): the Nature-CNN for Atari, the DrQ-v2 encoder otherwise."""
     if learner_name(cfg) == "dqn":
         return NatureEncoder(obs_shape[0], obs_shape[1])
-    return Encoder(obs_shape[0], obs_shape[1], cfg.encoder_channels)
+    return Encoder(obs_shape[0], obs_shape[1], cfg.encoder_channels, parse_strides(cfg.encoder_strides))
 
 
 def patch_variant(cfg: Config) -> str:
     """The patch discriminator's geometry for the run's domain: ``"atari"`` (19x19 patches on 84 px)
     or ``"dmc"``."""
     return "atari" if is_atari_task(cfg.task) else "dmc"
+
+
+def patch_strides(cfg: Config) -> tuple[int, ...] | None:
+    """``disc_strides`` as a tuple, or ``None`` for the domain's own (:func:`patch_variant`)."""
+    return parse_strides(cfg.disc_strides) if cfg.disc_strides else None

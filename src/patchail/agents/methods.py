@@ -15,7 +15,7 @@ import torch
 
 from patchail.agents.drqv2 import adam
 from patchail.agents.imitation import ImitationAgent, in_chunks
-from patchail.agents.learners import make_encoder, patch_variant
+from patchail.agents.learners import make_encoder, patch_strides, patch_variant
 from patchail.data.batches import ImitationBatch
 from patchail.rewards import (EncoderDiscriminator, LatentDiscriminator, PatchDiscriminator, aggregate_patch_rewards,
                               ot_rewards, patch_similarity, patchail_b_reward, patchail_w_reward, reward_from_logits)
@@ -53,7 +53,7 @@ class PatchAIL(AdversarialImitation):
         n_obs = 2 if self.cfg.disc_pair else 1
         w = self.cfg.disc_width
         return PatchDiscriminator(n_obs * self.disc_channels, self.cfg.disc_kernel_size, variant=patch_variant(self.cfg),
-                                  channels=(w, 2 * w, 4 * w))
+                                  channels=(w, 2 * w, 4 * w), strides=patch_strides(self.cfg))
 
     def aggregated(self, logits: torch.Tensor) -> torch.Tensor:
         """``reward_scale * Aggr(h(D))`` of patch logits ``(N, P, P)`` -> ``(N,)`` (Eq. 5)."""

@@ -26,15 +26,19 @@ class ConvSpec:
     padding: int
 
 
-def patch_layers(kernel_size: int = 4, variant: str = "dmc") -> list[ConvSpec]:
-    """The conv geometry of the patch discriminator for a kernel size and domain."""
+def patch_layers(kernel_size: int = 4, variant: str = "dmc",
+                 strides: tuple[int, ...] | None = None) -> list[ConvSpec]:
+    """The conv geometry of the patch discriminator for a kernel size and domain; ``strides``
+    replaces the domain's four strides (``(2, 1, 1, 1)`` on DMC, ``(2, 2, 1, 1)`` on Atari)."""
     if variant not in ("dmc", "atari"):
         raise ValueError(f"variant must be 'dmc' or 'atari', got {variant!r}")
     if kernel_size < 1:
         raise ValueError(f"kernel_size must be >= 1, got {kernel_size}")
+    if strides is not None and (len(strides) != 4 or min(strides) < 1):
+        raise ValueError(f"strides must be four integers >= 1, got {strides!r}")
     if kernel_size == 1:
-        return [ConvSpec(1, 1, 0)] * 4
-    strides = (2, 1, 1, 1) if variant == "dmc" else (2, 2, 1, 1)
+        return [ConvSpec(1, s, 0) for s in strides] if strides else [ConvSpec(1, 1, 0)] * 4
+    strides = strides or ((2, 1, 1, 1) if variant == "dmc" else (2, 2, 1, 1))
     return [ConvSpec(kernel_size, s, 1) for s in strides]
 
 
@@ -80,12 +84,12 @@ class PatchDiscriminator(nn.Module):
     """
 
     def __init__(self, in_channels: int, kernel_size: int = 4, variant: str = "dmc",
-                 channels: tuple[int, int, int] = (32, 64, 128)) -> None:
+                 channels: tuple[int, int, int] = (32, 64, 128), strides: tuple[int, ...] | None = None) -> None:
         super().__init__()
         self.in_channels = in_channels
         self.kernel_size = kernel_size
         self.variant = variant
-        self.layers = patch_layers(kernel_size, variant)
+        self.layers = patch_layers(kernel_size, variant, strides)
         widths = (in_channels, *channels, 1)
         mods: list[nn.Module] = []
         for n, (spec, c_in, c_out) in enumerate(zip(self.layers, widths[:-1], widths[1:])):
