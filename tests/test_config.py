@@ -41,6 +41,16 @@ def test_image_size_must_fit_the_encoder_strides():
         make_config("smoke", image_size=14)
 
 
+def test_image_size_must_fit_the_patch_discriminator():
+    # 32 px, kernel 4, padding 1, strides 9: 32 -> 4 -> 1 -> 0 patches
+    with pytest.raises(ConfigError, match=r"'image_size' \(32\) is too small .* kernel 4 and strides 9,9,9,9"):
+        make_config("smoke", method="patchail", disc_strides="9,9,9,9")
+    with pytest.raises(ConfigError, match="kernel 8 and strides 2,1,1,1"):
+        make_config("smoke", method="patchail", disc_kernel_size=8)
+    make_config("smoke", method="patchail", disc_strides="2,2,1,1")
+    make_config("smoke", method="shared-enc", disc_kernel_size=8)  # no patch discriminator to fit
+
+
 def test_unknown_key_and_preset():
     with pytest.raises(ConfigError, match="unknown config key 'batchsize'"):
         make_config("smoke", batchsize=3)

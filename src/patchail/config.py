@@ -199,6 +199,18 @@ class Config:
                               "observations through an encoder")
         if self.obs_type != "pixels":
             raise ConfigError(f"config key 'obs_type' must be pixels for imitation (method {self.method!r})")
+        if method.has_patches:
+            from patchail.agents.learners import patch_strides, patch_variant
+            from patchail.rewards.discriminators import conv_geometry, patch_layers
+
+            layers = patch_layers(self.disc_kernel_size, patch_variant(self), patch_strides(self))
+            try:
+                conv_geometry(layers, self.image_size)
+            except ValueError:
+                raise ConfigError(f"config key 'image_size' ({self.image_size}) is too small for the patch "
+                                  f"discriminator of kernel {self.disc_kernel_size} and strides "
+                                  f"{','.join(str(layer.stride) for layer in layers)} (disc_kernel_size, "
+                                  "disc_strides)") from None
 
     def resolved(self) -> "Config":
         """This config with its ``auto`` values decided by the hardware (:mod:`patchail.hardware`):
