@@ -42,8 +42,12 @@ def imitation_update(overrides: dict):
     cfg = make_config("cpu", method="patchail", precision="fp32", device="cpu", **overrides)
     agent = make_agent((3 * cfg.frame_stack, cfg.image_size, cfg.image_size), 1, cfg)
     batch = imitation_batches(cfg, cfg.batch_size, 1)
-    updates = cfg.frames // cfg.action_repeat // cfg.update_every_steps
-    return (lambda: agent.update(batch, 10_000)), updates
+    return (lambda: agent.update(batch, 10_000)), updates_in_budget(cfg)
+
+
+def updates_in_budget(cfg) -> int:
+    """Updates of a whole run: one every ``update_every_steps`` agent steps after the exploration."""
+    return (cfg.frames // cfg.action_repeat - cfg.exploration_steps) // cfg.update_every_steps
 
 
 def drqv2_update(overrides: dict):
@@ -55,8 +59,7 @@ def drqv2_update(overrides: dict):
     shape = (3 * cfg.frame_stack, cfg.image_size, cfg.image_size)
     agent = DrQV2Agent(shape, 1, cfg)
     batch = random_replay_batch(cfg.batch_size, shape, 1)
-    updates = cfg.frames // cfg.action_repeat // cfg.update_every_steps
-    return (lambda: agent.update(batch, 10_000)), updates
+    return (lambda: agent.update(batch, 10_000)), updates_in_budget(cfg)
 
 
 def main() -> None:

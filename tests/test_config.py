@@ -41,6 +41,25 @@ def test_image_size_must_fit_the_encoder_strides():
         make_config("smoke", image_size=14)
 
 
+def test_strides_are_stored_in_one_form_and_only_where_they_apply():
+    assert make_config("smoke", encoder_strides=" 2, 2,1,1").encoder_strides == "2,2,1,1"
+    assert make_config("smoke", method="patchail", disc_strides="2 ,2,1,1").disc_strides == "2,2,1,1"
+    with pytest.raises(ConfigError, match="'encoder_strides' is for the DrQ-v2 encoder; Atari"):
+        make_config("smoke", task="freeway", encoder_strides="2,2,1,1")
+    assert make_config("smoke", task="freeway").encoder_strides == "2,1,1,1"
+
+
+@pytest.mark.parametrize("strides,side", [((2, 1, 1, 1), 15), ((2, 2, 1, 1), 23), ((1, 1, 1, 1), 9), ((3, 2, 2, 1), 45),
+                                          ((10**9, 1, 1, 1), 6 * 10**9 + 3)])
+def test_smallest_encoder_input(strides, side):
+    # by hand, backwards from one feature: n -> (n - 1) * stride + 3
+    from patchail.config import encoder_side, smallest_encoder_input
+
+    assert smallest_encoder_input(strides) == side
+    if side < 100:
+        assert encoder_side(side, strides) == 1 and encoder_side(side - 1, strides) < 1
+
+
 def test_image_size_must_fit_the_patch_discriminator():
     # 32 px, kernel 4, padding 1, strides 9: 32 -> 4 -> 1 -> 0 patches
     with pytest.raises(ConfigError, match=r"'image_size' \(32\) is too small .* kernel 4 and strides 9,9,9,9"):

@@ -26,7 +26,8 @@ def test_seeds_and_plan():
     runs = plan_sweep(TASKS, ["rl", "patchail"], [1, 2], preset="smoke", frames=400)
     assert len(runs) == 8 and len({r.name for r in runs}) == 8
     assert "cartpole_balance/patchail/seed2" in {r.name for r in runs}
-    grid = plan_sweep(["cartpole_swingup"], ["patchail"], [1], preset="smoke", grid="kernel-size")
+    # the cpu preset: kernel 8 does not fit the smoke preset's 32 px (the config says so)
+    grid = plan_sweep(["cartpole_swingup"], ["patchail"], [1], preset="cpu", grid="kernel-size")
     assert [r.name for r in grid][0] == "cartpole_swingup/patchail+disc_kernel_size=1/seed1"
     assert len(grid) == len(GRIDS["kernel-size"]) == 6
     # the BC-augmented grid: annealed BC for the AIL methods; rot keeps its own BC term, 1 demo for both

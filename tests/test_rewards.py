@@ -49,6 +49,8 @@ def test_disc_strides_replace_the_domains_strides():
     assert disc(torch.zeros(2, 3, 64, 64, dtype=torch.uint8)).shape == (2, 14, 14)
     with pytest.raises(ValueError, match="four integers"):
         PatchDiscriminator(3, strides=(2, 2))
+    # kernel 1 is the pixel-level ablation: one patch per pixel whatever the strides
+    assert patch_grid(PatchDiscriminator(3, kernel_size=1, strides=(2, 2, 1, 1)), 64) == (64, 1)
 
 
 def test_patch_methods_build_the_configured_discriminator():

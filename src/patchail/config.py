@@ -66,7 +66,8 @@ class Config:
     feature_dim: int = _f(50, "trunk output (Linear -> LayerNorm -> Tanh) width")
     hidden_dim: int = _f(1024, "actor/critic MLP width")
     encoder_channels: int = _f(32, "channels of each encoder conv layer")
-    encoder_strides: str = _f("2,1,1,1", "strides of the pixel encoder's four 3x3 convolutions (DrQ-v2's: 2,1,1,1)")
+    encoder_strides: str = _f("2,1,1,1", "strides of the DrQ-v2 pixel encoder's four 3x3 convolutions (DrQ-v2's: "
+                                         "2,1,1,1; Atari's Nature-CNN has its own)")
     critic_tau: float = _f(0.01, "soft-update rate of the target critic")
     std_schedule: str = _f("linear(1.0,0.1,500000)", "exploration std (DrQ-v2) or epsilon (Dueling DQN): a float or "
                                                           "linear(init,final,agent_steps)")
@@ -84,7 +85,7 @@ class Config:
                                grid="kernel-size", grid_values=(1, 2, 3, 4, 5, 8))
     disc_width: int = _f(32, "patch discriminator channels (w, 2w, 4w, 1); the paper's is 32")
     disc_strides: str = _f("", "strides of the patch discriminator's four convolutions (empty: the paper's, "
-                               "2,1,1,1 on DMC and 2,2,1,1 on Atari)")
+                               "2,1,1,1 on DMC and 2,2,1,1 on Atari); kernel size 1 keeps stride 1, pixel-level")
     # the pair grid: whole frame stacks (disc_frames=0), the paper's ablation on every preset
     disc_pair: bool = _f(True, "discriminator judges (s, s') pairs; false: the observation reached, s'",
                          grid="pair", grid_values=(True, False), grid_with={"disc_frames": 0})
@@ -154,8 +155,11 @@ class Config:
                     parse_strides(getattr(self, key))
                 except ValueError as exc:
                     raise ConfigError(f"config key {key!r}: {exc}") from None
+        if is_atari_task(self.task) and parse_strides(self.encoder_strides) != (2, 1, 1, 1):
+            raise ConfigError(f"config key 'encoder_strides' is for the DrQ-v2 encoder; Atari runs use the "
+                              f"Nature-CNN, got {self.encoder_strides!r} for task {self.task!r}")
         smallest = smallest_encoder_input(parse_strides(self.encoder_strides))
-        if self.obs_type == "pixels" and self.image_size < smallest:
+        if self.obs_type == "pixels" and not is_atari_task(self.task) and self.image_size < smallest:
             raise ConfigError(f"config key 'image_size' must be >= {smallest} for the pixel encoder with "
                               f"encoder_strides {self.encoder_strides}, got {self.image_size}")
         if self.replay_capacity < self.frame_stack + self.nstep + 1:
@@ -263,9 +267,18 @@ def grids() -> dict[str, list[dict[str, Any]]]:
 def parse_strides(spec: str) -> tuple[int, int, int, int]:
     """``"2,1,1,1"`` -> ``(2, 1, 1, 1)``: the strides of a four-layer conv stack."""
     parts = [p.strip() for p in str(spec).split(",")]
-    if len(parts) != 4 or not all(p.isdigit() and int(p) >= 1 for p in parts):
+    if len(parts) != 4 or not all(re.fullmatch(r"[0-9]+", p) and int(p) >= 1 for p in parts):
         raise ValueError(f"expected four positive integers separated by commas, like 2,1,1,1; got {spec!r}")
     return tuple(int(p) for p in parts)  # type: ignore[return-value]
+
+
+def canonical_strides(spec: str) -> str:
+    """``" 2, 2,1,1"`` -> ``"2,2,1,1"`` (and ``""`` stays ``""``), so that equal networks compare
+    equal on resume; malformed input is returned as it is, for :meth:`Config.validate` to name."""
+    try:
+        return ",".join(map(str, parse_strides(spec))) if str(spec).strip() else ""
+    except ValueError:
+        return spec
 
 
 def encoder_side(image_size: int, strides: tuple[int, ...], kernel: int = 3) -> int:
@@ -276,12 +289,13 @@ def encoder_side(image_size: int, strides: tuple[int, ...], kernel: int = 3) -> 
     return side
 
 
-def smallest_encoder_input(strides: tuple[int, ...]) -> int:
-    """The smallest image side the encoder with these strides maps to at least one feature."""
-    size = 3
-    while encoder_side(size, strides) < 1:
-        size += 1
-    return size
+def smallest_encoder_input(strides: tuple[int, ...], kernel: int = 3) -> int:
+    """The smallest image side that the encoder with these strides maps to at least one feature:
+    going backwards from a 1 x 1 map, each layer needs ``(n - 1) * stride + kernel`` inputs."""
+    need = 1
+    for stride in reversed(strides):
+        need = (need - 1) * stride + kernel
+    return need
 
 
 def parse_schedule(spec: str):
@@ -461,6 +475,9 @@ def make_config(preset: str = "paper", **overrides: Any) -> Config:
         if key not in names:
             raise ConfigError(f"unknown config key {key!r}; known keys: {', '.join(sorted(names))}")
     overrides = {k: v for k, v in overrides.items() if v is not None}
+    for key in ("encoder_strides", "disc_strides"):
+        if key in overrides:
+            overrides[key] = canonical_strides(overrides[key])
     atari = is_atari_task(overrides.get("task", base.task))
     if atari:  # Dueling DQN on 4 grayscale frames
         base = base.replace(**ATARI_PRESET_CHANGES.get(preset, ATARI_PRESET_CHANGES["paper"]))

@@ -38,8 +38,8 @@ class Encoder(nn.Module):
     """Conv encoder: ``(B, C, H, W)`` pixels -> ``(B, repr_dim)`` features.
 
     Four unpadded 3x3 convolutions of ``channels`` filters with ReLUs. DrQ-v2's strides are
-    ``(2, 1, 1, 1)``; a second stride of 2 quarters the cost of the last three layers and the
-    feature count (the ``cpu`` preset's choice on CPUs without AMX, docs/presets.md).
+    ``(2, 1, 1, 1)`` (config key ``encoder_strides``); a second stride of 2 quarters the cost of
+    the last three layers and the feature count.
     """
 
     def __init__(self, in_channels: int, image_size: int, channels: int = 32,

@@ -29,7 +29,9 @@ class ConvSpec:
 def patch_layers(kernel_size: int = 4, variant: str = "dmc",
                  strides: tuple[int, ...] | None = None) -> list[ConvSpec]:
     """The conv geometry of the patch discriminator for a kernel size and domain; ``strides``
-    replaces the domain's four strides (``(2, 1, 1, 1)`` on DMC, ``(2, 2, 1, 1)`` on Atari)."""
+    replaces the domain's four strides (``(2, 1, 1, 1)`` on DMC, ``(2, 2, 1, 1)`` on Atari).
+    Kernel size 1 is the pixel-level ablation: stride 1 everywhere, whatever ``strides`` says,
+    so that every pixel gets its own patch."""
     if variant not in ("dmc", "atari"):
         raise ValueError(f"variant must be 'dmc' or 'atari', got {variant!r}")
     if kernel_size < 1:
@@ -37,7 +39,7 @@ def patch_layers(kernel_size: int = 4, variant: str = "dmc",
     if strides is not None and (len(strides) != 4 or min(strides) < 1):
         raise ValueError(f"strides must be four integers >= 1, got {strides!r}")
     if kernel_size == 1:
-        return [ConvSpec(1, s, 0) for s in strides] if strides else [ConvSpec(1, 1, 0)] * 4
+        return [ConvSpec(1, 1, 0)] * 4
     strides = strides or ((2, 1, 1, 1) if variant == "dmc" else (2, 2, 1, 1))
     return [ConvSpec(kernel_size, s, 1) for s in strides]
 
