@@ -326,7 +326,8 @@ def _paper() -> Config:
 
 
 def _cpu() -> Config:
-    # A reduced configuration that learns cartpole_swingup on 2 CPU cores in about an hour.
+    # A reduced configuration that learns cartpole_swingup on 2 CPU cores (how long it takes
+    # depends on the core: docs/benchmarks.md).
     # See docs/presets.md for what changed and why.
     return Config(
         frames=100_000,
