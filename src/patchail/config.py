@@ -149,19 +149,16 @@ class Config:
                     "stop_return", "max_minutes"]:
             if getattr(self, key) < 0:
                 raise ConfigError(f"config key {key!r} must be >= 0, got {getattr(self, key)!r}")
-        for key in ("encoder_strides", "disc_strides"):
-            if key == "encoder_strides" or getattr(self, key):
-                try:
-                    parse_strides(getattr(self, key))
-                except ValueError as exc:
-                    raise ConfigError(f"config key {key!r}: {exc}") from None
-        if is_atari_task(self.task) and parse_strides(self.encoder_strides) != (2, 1, 1, 1):
-            raise ConfigError(f"config key 'encoder_strides' is for the DrQ-v2 encoder; Atari runs use the "
-                              f"Nature-CNN, got {self.encoder_strides!r} for task {self.task!r}")
-        smallest = smallest_encoder_input(parse_strides(self.encoder_strides))
-        if self.obs_type == "pixels" and not is_atari_task(self.task) and self.image_size < smallest:
-            raise ConfigError(f"config key 'image_size' must be >= {smallest} for the pixel encoder with "
-                              f"encoder_strides {self.encoder_strides}, got {self.image_size}")
+        encoder_strides = self._parsed_strides("encoder_strides")
+        if self.disc_strides:
+            self._parsed_strides("disc_strides")
+        if is_atari_task(self.task):
+            if encoder_strides != (2, 1, 1, 1):
+                raise ConfigError(f"config key 'encoder_strides' is for the DrQ-v2 encoder; Atari runs use the "
+                                  f"Nature-CNN, got {self.encoder_strides!r} for task {self.task!r}")
+        elif self.obs_type == "pixels" and self.image_size < smallest_encoder_input(encoder_strides):
+            raise ConfigError(f"config key 'image_size' must be >= {smallest_encoder_input(encoder_strides)} for the "
+                              f"pixel encoder with encoder_strides {self.encoder_strides}, got {self.image_size}")
         if self.replay_capacity < self.frame_stack + self.nstep + 1:
             raise ConfigError(f"config key 'replay_capacity' must be >= frame_stack + nstep + 1, "
                               f"got {self.replay_capacity}")
@@ -178,6 +175,12 @@ class Config:
         except ValueError as exc:
             raise ConfigError(f"config key 'std_schedule': {exc}") from None
         return self
+
+    def _parsed_strides(self, key: str) -> tuple[int, int, int, int]:
+        try:
+            return parse_strides(getattr(self, key))
+        except ValueError as exc:
+            raise ConfigError(f"config key {key!r}: {exc}") from None
 
     def _validate_choices(self) -> None:
         for key, allowed in literal_choices().items():
@@ -270,6 +273,13 @@ def parse_strides(spec: str) -> tuple[int, int, int, int]:
     if len(parts) != 4 or not all(re.fullmatch(r"[0-9]+", p) and int(p) >= 1 for p in parts):
         raise ValueError(f"expected four positive integers separated by commas, like 2,1,1,1; got {spec!r}")
     return tuple(int(p) for p in parts)  # type: ignore[return-value]
+
+
+def check_strides(strides: tuple[int, ...]) -> tuple[int, ...]:
+    """``strides`` as a tuple, after checking that it is four integers >= 1 (ValueError if not)."""
+    if len(strides) != 4 or min(strides) < 1:
+        raise ValueError(f"strides must be four integers >= 1, got {tuple(strides)!r}")
+    return tuple(strides)
 
 
 def canonical_strides(spec: str) -> str:

@@ -13,7 +13,7 @@ from torch import nn
 import torch.nn.functional as F
 
 from patchail.augment import random_shift  # noqa: F401  (re-exported: the learner's augmentation)
-from patchail.config import encoder_side
+from patchail.config import check_strides, encoder_side
 
 
 def orthogonal_init(module: nn.Module) -> None:
@@ -45,16 +45,14 @@ class Encoder(nn.Module):
     def __init__(self, in_channels: int, image_size: int, channels: int = 32,
                  strides: tuple[int, ...] = (2, 1, 1, 1)) -> None:
         super().__init__()
-        if len(strides) != 4 or min(strides) < 1:
-            raise ValueError(f"strides must be four integers >= 1, got {strides!r}")
+        strides = check_strides(strides)
         layers: list[nn.Module] = []
         for n, stride in enumerate(strides):
             layers += [nn.Conv2d(in_channels if n == 0 else channels, channels, 3, stride=stride), nn.ReLU()]
         self.convs = nn.Sequential(*layers)
-        side = encoder_side(image_size, tuple(strides))
+        side = encoder_side(image_size, strides)
         if side < 1:
-            raise ValueError(f"image_size {image_size} is too small for the encoder with strides {tuple(strides)}")
-        self.strides = tuple(strides)
+            raise ValueError(f"image_size {image_size} is too small for the encoder with strides {strides}")
         self.feature_map = (channels, side, side)
         self.repr_dim = channels * side * side
         self.apply(orthogonal_init)

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
+from patchail.config import check_strides
 from patchail.networks import Encoder, mlp, scaled_first_conv, to_unit_range, trunk
 
 
@@ -36,8 +37,8 @@ def patch_layers(kernel_size: int = 4, variant: str = "dmc",
         raise ValueError(f"variant must be 'dmc' or 'atari', got {variant!r}")
     if kernel_size < 1:
         raise ValueError(f"kernel_size must be >= 1, got {kernel_size}")
-    if strides is not None and (len(strides) != 4 or min(strides) < 1):
-        raise ValueError(f"strides must be four integers >= 1, got {strides!r}")
+    if strides is not None:
+        check_strides(strides)
     if kernel_size == 1:
         return [ConvSpec(1, 1, 0)] * 4
     strides = strides or ((2, 1, 1, 1) if variant == "dmc" else (2, 2, 1, 1))
