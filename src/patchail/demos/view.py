@@ -11,8 +11,10 @@ from patchail.demos.format import Demos, DemoFormatError
 from patchail.io import atomic_write_bytes
 
 
-def episode_frames(demos: Demos, episode: int, image_size: int, every: int = 2) -> tuple[np.ndarray, np.ndarray]:
-    """``(frames (T, H, W, 3) uint8, rewards-so-far (T,))`` of one episode, one frame per ``every`` steps."""
+def episode_frames(demos: Demos, episode: int, image_size: int, every: int = 2,
+                   picks: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """``(frames (T, H, W, 3) uint8, rewards-so-far (T,))`` of one episode, one frame per ``every`` steps,
+    or only the observations at positions ``picks`` of the episode (a state file renders just those)."""
     if not 0 <= episode < demos.num_episodes:
         raise DemoFormatError(f"{demos.path}: episode {episode} out of range: the file has {demos.num_episodes}")
     step_sl = demos.episode_slices()[episode]
@@ -23,12 +25,12 @@ def episode_frames(demos: Demos, episode: int, image_size: int, every: int = 2) 
         from patchail.envs import make_env
 
         env = make_env(demos.task, image_size=image_size, camera=demos.meta.get("camera"))
-        idx = np.arange(0, obs_sl.stop - obs_sl.start, every)
+        idx = np.arange(0, obs_sl.stop - obs_sl.start, every) if picks is None else np.asarray(picks)
         frames = np.stack([env.render_state(demos.states[obs_sl.start + t]) for t in idx])
         env.close()
     else:
-        idx = np.arange(0, obs_sl.stop - obs_sl.start)
-        frames = demos.frames[obs_sl]
+        idx = np.arange(0, obs_sl.stop - obs_sl.start) if picks is None else np.asarray(picks)
+        frames = demos.frames[obs_sl][idx]
     ratio = len(cum) / (obs_sl.stop - obs_sl.start)
     return frames.transpose(0, 2, 3, 1), cum[np.minimum((idx * ratio).astype(int), len(cum) - 1)]
 
@@ -56,11 +58,11 @@ def write_view(demos: Demos, out: str | Path, episode: int = 0, image_size: int 
     if suffix not in (".png", ".mp4", ".gif"):
         raise DemoFormatError(f"{out}: --out must end in .png, .mp4 or .gif")
     if suffix == ".png":
-        frames, cum = episode_frames(demos, episode, image_size, every=1)
-        pick = np.linspace(0, len(frames) - 1, 12).astype(int)
-        step_of = np.linspace(0, int(demos.episode_steps[episode]), len(frames)).astype(int)
-        labels = [f"t={step_of[i]} R={cum[i]:.0f}" for i in pick]
-        image = mosaic(frames[pick], labels)
+        n_obs = int(demos.episode_steps[episode]) + 1
+        pick = np.linspace(0, n_obs - 1, 12).astype(int)  # 12 of the episode's observations, rendered alone
+        frames, cum = episode_frames(demos, episode, image_size, picks=pick)
+        labels = [f"t={t} R={c:.0f}" for t, c in zip(pick, cum)]
+        image = mosaic(frames, labels)
 
         def write(fh) -> None:
             image.save(fh, format="PNG")
