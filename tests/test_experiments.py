@@ -56,20 +56,27 @@ def test_paper_table_values():
 
 @pytest.fixture(scope="module")
 def demos_dir(tmp_path_factory):
-    from patchail.demos import record_demos, save_demos
     from patchail.demos.bundled import bundled_demos_path
-    from patchail.experts import CartpoleSwingUpExpert
 
     d = tmp_path_factory.mktemp("demos")
     shutil.copy(bundled_demos_path("cartpole_swingup"), d / "cartpole_swingup.npz")
-    # the swing-up controller's LQR balances the pole too: an expert for cartpole_balance
-    demos = record_demos("cartpole_balance", lambda physics: CartpoleSwingUpExpert(physics), episodes=2, seed=0)
-    save_demos(demos, d / "cartpole_balance.npz")
     return d
 
 
+def test_demos_dir_gives_each_task_its_own_file(tmp_path):
+    (tmp_path / "cartpole_balance.npz").write_bytes(b"")  # only its name counts when planning
+    runs = {(r.task, r.method): r for r in plan_sweep(TASKS, ["rl", "patchail"], [1], preset="smoke",
+                                                       demos_dir=str(tmp_path))}
+    assert runs["cartpole_balance", "patchail"].demos == str((tmp_path / "cartpole_balance.npz").resolve())
+    assert runs["cartpole_swingup", "patchail"].demos is None  # no file here: the bundled demos
+    assert runs["cartpole_balance", "rl"].demos is None  # the true reward needs no demos
+    cmd = runs["cartpole_balance", "patchail"].command(tmp_path / "out")
+    assert cmd[cmd.index("--demos") + 1] == runs["cartpole_balance", "patchail"].demos
+
+
 def sweep_cmd(out, demos_dir, *extra):
-    return PATCHAIL + ["sweep", "--tasks", *TASKS, "--methods", "rl,patchail", "--seeds", "1-2", "--preset", "smoke",
+    # one task keeps the real sweep short; planning several tasks is checked above
+    return PATCHAIL + ["sweep", "--tasks", TASKS[0], "--methods", "rl,patchail", "--seeds", "1-2", "--preset", "smoke",
                        "--frames", "400", "--set", "exploration_steps=50", "--set", "eval_every_frames=200",
                        "--demos-dir", str(demos_dir), "--out", str(out), "--workers", "1", *extra]
 
@@ -81,7 +88,7 @@ def statuses(out):
 
 @pytest.fixture(scope="module")
 def finished_sweep(tmp_path_factory, demos_dir):
-    """A 2-task x 2-method x 2-seed sweep, killed mid-way (whole process group), then resumed."""
+    """A 2-method x 2-seed sweep, killed mid-way (whole process group), then resumed."""
     out = tmp_path_factory.mktemp("sweep") / "results"
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     proc = subprocess.Popen(sweep_cmd(out, demos_dir), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
@@ -94,7 +101,7 @@ def finished_sweep(tmp_path_factory, demos_dir):
     proc.wait()
     before = statuses(out)
     finished_before = {k for k, v in before.items() if v == "finished"}
-    assert 2 <= len(finished_before) < 8
+    assert 2 <= len(finished_before) < 4
     mtimes = {k: (out / k / "eval.csv").stat().st_mtime for k in finished_before}
     rerun = subprocess.run(sweep_cmd(out, demos_dir), capture_output=True, text=True, env=env, timeout=900)
     assert rerun.returncode == 0, rerun.stdout + rerun.stderr
@@ -111,13 +118,13 @@ def read(path):
 
 def test_sweep_finishes_every_run_after_interruption(finished_sweep):
     st = statuses(finished_sweep)
-    assert len(st) == 8 and set(st.values()) == {"finished"}
+    assert len(st) == 4 and set(st.values()) == {"finished"}
     for name in st:
         evals = read(finished_sweep / name / "eval.csv")
         assert [int(r["frame"]) for r in evals] == [0, 200, 400], name  # resumed runs have no duplicate rows
-    cfg = json.loads((finished_sweep / "cartpole_balance/patchail+eval_every_frames=200,exploration_steps=50/seed2"
+    cfg = json.loads((finished_sweep / "cartpole_swingup/patchail+eval_every_frames=200,exploration_steps=50/seed2"
                       / "config.json").read_text())
-    assert cfg["demos"].endswith("cartpole_balance.npz") and cfg["seed"] == 2
+    assert cfg["demos"].endswith("cartpole_swingup.npz") and cfg["seed"] == 2
 
 
 def test_report_numbers_match_the_csvs(finished_sweep, tmp_path):
@@ -125,7 +132,7 @@ def test_report_numbers_match_the_csvs(finished_sweep, tmp_path):
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
     rows = {(r["task"], r["method"].split("+")[0], int(r["frames"])): r for r in read(tmp_path / "table.csv")}
-    for task in TASKS:
+    for task in TASKS[:1]:
         for method in ("rl", "patchail"):
             for frames in (200, 400):
                 label = f"{method}+eval_every_frames=200,exploration_steps=50"
@@ -138,12 +145,12 @@ def test_report_numbers_match_the_csvs(finished_sweep, tmp_path):
                 assert float(row["std"]) == pytest.approx(np.std(by_hand), rel=1e-9, abs=1e-9)
                 assert int(row["seeds"]) == 2
     assert rows["cartpole_swingup", "patchail", 400]["paper_mean"] == ""  # the paper has no 400-frame cell
-    for task in TASKS:
+    for task in TASKS[:1]:
         for ext in ("png", "svg"):
             assert (tmp_path / f"curves_{task}.{ext}").stat().st_size > 5000
     md = (tmp_path / "table.md").read_text()
     assert "### 400 frames" in md and md.count("**") >= 4  # a bold best per row
-    assert "8 finished" in (tmp_path / "runs.md").read_text()
+    assert "4 finished" in (tmp_path / "runs.md").read_text()
 
 
 def test_report_marks_partial_results(finished_sweep, tmp_path):
