@@ -269,21 +269,22 @@ def counters(out):
 
 def test_imitation_resumes_exactly_after_sigkill(tmp_path):
     a, b = tmp_path / "a", tmp_path / "b"
-    train(a, "patchail", frames=2000)
+    often = ["--set", "checkpoint_every_frames=600", "--set", "log_every_frames=200"]
+    train(a, "patchail", *often, frames=1200)
     cmd = PATCHAIL + ["train", "--method", "patchail", "--task", "cartpole_swingup", "--preset", "smoke",
-                      "--frames", "2000", "--out", str(b), "--no-progress", "--set", "exploration_steps=200",
-                      "--set", "eval_every_frames=600"]
+                      "--frames", "1200", "--out", str(b), "--no-progress", "--set", "exploration_steps=200",
+                      "--set", "eval_every_frames=600", *often]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             env={**os.environ, "OMP_NUM_THREADS": "1"})
     deadline = time.time() + 300
-    while not (b / "checkpoint.pt").exists() or counters(b)[1] < 1000 or \
-            max(int(r["frame"]) for r in csv.DictReader(open(b / "train.csv"))) <= 1000:  # steps past it written
+    while not (b / "checkpoint.pt").exists() or counters(b)[1] < 600 or \
+            max(int(r["frame"]) for r in csv.DictReader(open(b / "train.csv"))) <= 600:  # steps past it written
         assert proc.poll() is None, "run ended before it could be killed"
         assert time.time() < deadline
         time.sleep(0.2)
     os.kill(proc.pid, signal.SIGKILL)
     assert proc.wait() == -signal.SIGKILL  # killed mid-run, after its first checkpoint
-    train(b, "patchail", frames=2000)
+    train(b, "patchail", *often, frames=1200)
     assert counters(a) == counters(b)
     ra = [r["return"] for r in csv.DictReader(open(a / "eval.csv"))]
     rb = [r["return"] for r in csv.DictReader(open(b / "eval.csv"))]
