@@ -231,10 +231,12 @@ def train(out, method, *extra, check=True, frames=1200):
 @pytest.mark.parametrize("method", IMITATION_METHODS)
 def test_every_method_runs_end_to_end(method, tmp_path):
     extra = ["--bc-weight", "0.5"] if method == "shared-enc" else []  # BC on top of an AIL method too
+    frames = 800  # 200 agent steps of exploration, then 200 with updates
     if method == "rot":  # its updates start once the first episode (500 agent steps) has its rewards
-        extra = ["--set", "log_every_frames=200"]
-    proc = train(tmp_path / method, method, "--episodes", "3", *extra)
-    assert f"done: {method} 1200 frames" in proc.stdout
+        extra, frames = ["--set", "log_every_frames=200"], 1200
+    proc = train(tmp_path / method, method, "--episodes", "3", "--set", f"eval_every_frames={frames // 2}", *extra,
+                 frames=frames)
+    assert f"done: {method} {frames} frames" in proc.stdout
     cfg = json.loads((tmp_path / method / "config.json").read_text())
     assert cfg["method"] == method and cfg["episodes"] == 3
     added = load_checkpoint(tmp_path / method / "checkpoint.pt")["replay"]["added"]
@@ -247,7 +249,7 @@ def test_every_method_runs_end_to_end(method, tmp_path):
     else:
         assert not np.any(rewards)
     evals = list(csv.DictReader(open(tmp_path / method / "eval.csv")))
-    assert [int(r["frame"]) for r in evals] == [0, 600, 1200]
+    assert [int(r["frame"]) for r in evals] == [0, frames // 2, frames]
     train_rows = list(csv.DictReader(open(tmp_path / method / "train.csv")))
     key = {"bc": "bc_loss", "rot": "critic_loss"}.get(method, "loss")  # rot has no discriminator
     assert np.isfinite(float(train_rows[-1][key]))
