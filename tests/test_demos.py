@@ -3,7 +3,6 @@ import re
 import subprocess
 import sys
 import warnings
-import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -333,20 +332,18 @@ def test_interrupted_state_expert_records_from_its_latest_checkpoint(tmp_path):
     assert 1000 <= load_demos(demo, task="walker_stand").meta["expert"]["trained_frames"] < 1_000_000
 
 
-def test_record_from_state_expert_without_checkpoint_is_one_line(tmp_path):
+def test_record_from_state_expert_without_checkpoint_is_one_line(tmp_path, cli_here):
     (tmp_path / "expert.json").write_text(json.dumps({"task": "walker_stand", "kind": "state-ddpg", "run": "."}))
-    out = subprocess.run([sys.executable, "-m", "patchail.cli", "demos", "record", "--task", "walker_stand",
-                          "--expert", str(tmp_path), "--out", str(tmp_path / "d.npz")],
-                         capture_output=True, text=True, timeout=120)
-    assert out.returncode == 2 and "has no checkpoint.pt yet" in out.stderr and "Traceback" not in out.stderr
+    code, _, err = cli_here("demos", "record", "--task", "walker_stand", "--expert", tmp_path,
+                            "--out", tmp_path / "d.npz")
+    assert code == 2 and "has no checkpoint.pt yet" in err and len(err.strip().splitlines()) == 1
 
 
-def test_view_errors_are_one_line(tmp_path):
-    cli = [sys.executable, "-m", "patchail.cli", "demos", "view", "--task", "cartpole_swingup"]
-    for extra, message in ((["--out", str(tmp_path / "a.jpg")], "must end in .png, .mp4 or .gif"),
-                           (["--out", str(tmp_path / "a.png"), "--episode", "99"], "episode 99 out of range")):
-        out = subprocess.run(cli + extra, capture_output=True, text=True, timeout=120)
-        assert out.returncode == 2 and message in out.stderr and "Traceback" not in out.stderr
+def test_view_errors_are_one_line(tmp_path, cli_here):
+    for extra, message in ((["--out", tmp_path / "a.jpg"], "must end in .png, .mp4 or .gif"),
+                           (["--out", tmp_path / "a.png", "--episode", "99"], "episode 99 out of range")):
+        code, _, err = cli_here("demos", "view", "--task", "cartpole_swingup", *extra)
+        assert code == 2 and message in err and len(err.strip().splitlines()) == 1
 
 
 def test_cli_json_into_a_closed_pipe_stops_quietly():

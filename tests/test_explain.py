@@ -118,19 +118,16 @@ def test_explain_writes_pictures_video_and_page(patch_run, tmp_path):
     assert not list(out.glob("*.tmp*"))  # atomic writes leave no temporaries
 
 
-def test_explain_errors_are_one_line(patch_run, tmp_path):
-    def run(*args):
-        return subprocess.run(PATCHAIL + ["explain", *args], capture_output=True, text=True, timeout=300)
-
-    proc = run("--run", str(tmp_path / "missing"))
-    assert proc.returncode == 2 and "not a run directory" in proc.stderr
+def test_explain_errors_are_one_line(patch_run, tmp_path, cli_here):
+    code, _, err = cli_here("explain", "--run", tmp_path / "missing")
+    assert code == 2 and "not a run directory" in err
     empty = tmp_path / "empty"
     empty.mkdir()
     (empty / "config.json").write_text((patch_run / "config.json").read_text())
-    proc = run("--run", str(empty))
-    assert proc.returncode == 2 and "no checkpoint" in proc.stderr and "Traceback" not in proc.stderr
-    proc = run("--run", str(patch_run), "--samples", "expert,teacher")
-    assert proc.returncode == 2 and "unknown sample kind 'teacher'" in proc.stderr
+    code, _, err = cli_here("explain", "--run", empty)
+    assert code == 2 and "no checkpoint" in err and len(err.strip().splitlines()) == 1
+    code, _, err = cli_here("explain", "--run", patch_run, "--samples", "expert,teacher")
+    assert code == 2 and "unknown sample kind 'teacher'" in err
 
 
 def test_encoder_baseline_gets_attention_and_gradcam(tmp_path):

@@ -131,13 +131,12 @@ def test_local_backend_packs_k_workers_per_gpu():
     assert slots == [None] * workers and threads >= 1
 
 
-def test_dry_run_plans_and_starts_nothing(tmp_path):
+def test_dry_run_plans_and_starts_nothing(tmp_path, cli_here):
     out = tmp_path / "results"
-    proc = subprocess.run(PATCHAIL + ["sweep", "--tasks", "cartpole_swingup", "--methods", "patchail", "rl",
-                                      "--seeds", "1-2", "--out", str(out), "--dry-run", "--runs-per-gpu", "2",
-                                      "--device", "cuda"], capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 0, proc.stderr
-    rows = [json.loads(line) for line in proc.stdout.splitlines()]
+    code, stdout, err = cli_here("sweep", "--tasks", "cartpole_swingup", "--methods", "patchail", "rl", "--seeds", "1-2",
+                                 "--out", out, "--dry-run", "--runs-per-gpu", "2", "--device", "cuda")
+    assert code == 0, err
+    rows = [json.loads(line) for line in stdout.splitlines()]
     assert [(r["method"], r["seed"]) for r in rows] == [("patchail", 1), ("patchail", 2), ("rl", 1), ("rl", 2)]
     assert all(set(r) == {"task", "method", "seed", "preset", "out", "resources"} for r in rows)
     assert rows[0]["resources"] == {"num_cpus": 2, "num_gpus": 0.5}
@@ -148,11 +147,10 @@ def test_dry_run_plans_and_starts_nothing(tmp_path):
 
 @pytest.mark.parametrize("args,message", [(["--runs-per-gpu", "0"], "--runs-per-gpu must be >= 1, got 0"),
                                           (["--device", "cuda"], "ask for a CUDA device but torch sees none")])
-def test_bad_sweep_resources_are_one_line(tmp_path, args, message):
-    proc = subprocess.run(PATCHAIL + ["sweep", "--tasks", "cartpole_swingup", "--methods", "rl", "--seeds", "1",
-                                      "--preset", "smoke", "--out", str(tmp_path / "r"), *args],
-                          capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 2 and message in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+def test_bad_sweep_resources_are_one_line(tmp_path, args, message, cli_here):
+    code, _, err = cli_here("sweep", "--tasks", "cartpole_swingup", "--methods", "rl", "--seeds", "1",
+                            "--preset", "smoke", "--out", tmp_path / "r", *args)
+    assert code == 2 and message in err and len(err.strip().splitlines()) == 1
     with pytest.raises(SweepError):
         run_sweep(plan_sweep(["cartpole_swingup"], ["rl"], [1], preset="smoke"), tmp_path / "r2", backend="slurm")
 

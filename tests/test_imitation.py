@@ -298,29 +298,30 @@ def test_imitation_resumes_exactly_after_sigkill(tmp_path):
     (["--demos", "/no/such.npz"], "no such file"),
     (["--kernel-size", "0"], "'disc_kernel_size'"),
 ])
-def test_bad_imitation_input_is_one_line(tmp_path, args, message):
-    proc = train(tmp_path / "x", "patchail", *args, check=False)
-    assert proc.returncode == 2
-    assert message in proc.stderr and "Traceback" not in proc.stderr
+def test_bad_imitation_input_is_one_line(tmp_path, args, message, cli_here):
+    code, _, err = cli_here("train", "--method", "patchail", "--task", "cartpole_swingup", "--preset", "smoke",
+                            "--out", tmp_path / "x", "--no-progress", *args)
+    assert code == 2
+    assert message in err and len(err.strip().splitlines()) == 1
 
 
-def test_wrong_task_demos_and_missing_actions_are_refused(tmp_path):
+def test_wrong_task_demos_and_missing_actions_are_refused(tmp_path, cli_here):
     from patchail.demos import load_demos, save_demos
     from patchail.demos.bundled import bundled_demos_path
 
     demos = load_demos(bundled_demos_path("cartpole_swingup"))
-    proc = subprocess.run(PATCHAIL + ["train", "--method", "patchail", "--task", "walker_walk", "--preset", "smoke",
-                                      "--demos", str(bundled_demos_path("cartpole_swingup")),
-                                      "--out", str(tmp_path / "w")], capture_output=True, text=True)
-    assert proc.returncode == 2 and "walker_walk" in proc.stderr and "Traceback" not in proc.stderr
+    code, _, err = cli_here("train", "--method", "patchail", "--task", "walker_walk", "--preset", "smoke",
+                            "--demos", bundled_demos_path("cartpole_swingup"), "--out", tmp_path / "w")
+    assert code == 2 and "walker_walk" in err and len(err.strip().splitlines()) == 1
     from patchail.demos import Demos
 
     meta = {k: demos.meta[k] for k in ("format", "format_version", "task")}
     meta.update(kind="pixels", image_size=32, action_repeat=2, frame_stack=3, camera=0)
     frames = np.random.default_rng(0).integers(0, 256, (2 * 21, 3, 32, 32), dtype=np.uint8)
     path = save_demos(Demos(meta=meta, episode_steps=np.array([20, 20]), frames=frames), tmp_path / "obs_only.npz")
-    proc = train(tmp_path / "bc", "bc", "--demos", str(path), check=False)
-    assert proc.returncode == 2 and "needs expert actions" in proc.stderr
+    code, _, err = cli_here("train", "--method", "bc", "--task", "cartpole_swingup", "--preset", "smoke",
+                            "--demos", path, "--out", tmp_path / "bc", "--no-progress")
+    assert code == 2 and "needs expert actions" in err
 
 
 @pytest.mark.parametrize("flags,expected", [([], (False, 1)), (["--pair"], (True, 0)), (["--no-pair"], (False, 0)),

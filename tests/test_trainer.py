@@ -96,11 +96,11 @@ def test_resume_after_sigkill_matches_uninterrupted(finished_run, tmp_path):
         [{k: v for k, v in r.items() if k not in timing} for r in tb]
 
 
-def test_other_config_in_same_out_is_refused(finished_run):
-    proc = rl(finished_run, "--set", "batch_size=8", check=False)
-    assert proc.returncode == 2
-    assert "different config" in proc.stderr and "batch_size: 16 -> 8" in proc.stderr
-    assert "Traceback" not in proc.stderr
+def test_other_config_in_same_out_is_refused(finished_run, cli_here):
+    code, _, err = cli_here("rl", "--task", "cartpole_swingup", "--preset", "smoke", "--out", finished_run,
+                            "--no-progress", "--set", "batch_size=8")
+    assert code == 2
+    assert "different config" in err and "batch_size: 16 -> 8" in err
 
 
 def test_training_longer_continues_the_run(finished_run, tmp_path):
@@ -118,21 +118,21 @@ def test_training_longer_continues_the_run(finished_run, tmp_path):
     (["--task", "cartpole_swingup", "--set", "lr=-1"], "config key 'lr' must be > 0"),
     (["--task", "cartpole_swingup", "--set", "nope=1"], "unknown config key 'nope'"),
 ])
-def test_cli_errors_are_one_line(tmp_path, args, message):
-    proc = subprocess.run(PATCHAIL + ["rl", "--preset", "smoke", "--out", str(tmp_path / "x"), *args],
-                          capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 2
-    assert message in proc.stderr
-    assert len(proc.stderr.strip().splitlines()) == 1
+def test_cli_errors_are_one_line(tmp_path, args, message, cli_here):
+    code, _, err = cli_here("rl", "--preset", "smoke", "--out", tmp_path / "x", *args)
+    assert code == 2
+    assert message in err
+    assert len(err.strip().splitlines()) == 1
 
 
-def test_corrupt_checkpoint_is_reported(tmp_path):
+def test_corrupt_checkpoint_is_reported(tmp_path, cli_here):
     out = tmp_path / "c"
     cfg = make_config("smoke", frames=1000)
     Trainer(cfg, out, progress=False).close()
     (out / "checkpoint.pt").write_bytes(b"not a checkpoint")
-    proc = rl(out, "--frames", "1000", check=False)
-    assert proc.returncode == 2 and "not a loadable checkpoint" in proc.stderr
+    code, _, err = cli_here("rl", "--task", "cartpole_swingup", "--preset", "smoke", "--out", out, "--no-progress",
+                            "--frames", "1000")
+    assert code == 2 and "not a loadable checkpoint" in err and len(err.strip().splitlines()) == 1
 
 
 def test_checkpoint_holds_no_code(finished_run):
@@ -150,22 +150,24 @@ def test_large_seeds_evaluate(tmp_path):
 
 
 @pytest.mark.skipif(torch.cuda.is_available(), reason="checks the CPU-only error")
-def test_cuda_without_gpu_is_one_line_and_writes_nothing(tmp_path):
+def test_cuda_without_gpu_is_one_line_and_writes_nothing(tmp_path, cli_here):
     out = tmp_path / "g"
-    proc = rl(out, "--device", "cuda", check=False)
-    assert proc.returncode == 2 and "no CUDA device" in proc.stderr and "Traceback" not in proc.stderr
+    code, _, err = cli_here("rl", "--task", "cartpole_swingup", "--preset", "smoke", "--out", out, "--no-progress",
+                            "--device", "cuda")
+    assert code == 2 and "no CUDA device" in err and len(err.strip().splitlines()) == 1
     assert not (out / "config.json").exists()
     rl(out, "--frames", "500")  # the corrected command is not refused as "a different config"
 
 
-def test_checkpoint_config_is_checked_on_resume(finished_run, tmp_path):
+def test_checkpoint_config_is_checked_on_resume(finished_run, tmp_path, cli_here):
     import shutil
 
     out = tmp_path / "lost"
     shutil.copytree(finished_run, out)
     (out / "config.json").unlink()
-    proc = rl(out, "--frames", "3000", "--set", "gamma=0.9", check=False)
-    assert proc.returncode == 2 and "gamma: 0.99 -> 0.9" in proc.stderr
+    code, _, err = cli_here("rl", "--task", "cartpole_swingup", "--preset", "smoke", "--out", out, "--no-progress",
+                            "--frames", "3000", "--set", "gamma=0.9")
+    assert code == 2 and "gamma: 0.99 -> 0.9" in err
 
 
 def test_stop_return_ends_the_run_at_the_first_evaluation_that_reaches_it(finished_run, tmp_path):

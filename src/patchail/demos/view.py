@@ -11,12 +11,16 @@ from patchail.demos.format import Demos, DemoFormatError
 from patchail.io import atomic_write_bytes
 
 
+def check_episode(demos: Demos, episode: int) -> None:
+    if not 0 <= episode < demos.num_episodes:
+        raise DemoFormatError(f"{demos.path}: episode {episode} out of range: the file has {demos.num_episodes}")
+
+
 def episode_frames(demos: Demos, episode: int, image_size: int, every: int = 2,
                    picks: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """``(frames (T, H, W, 3) uint8, rewards-so-far (T,))`` of one episode, one frame per ``every`` steps,
     or only the observations at positions ``picks`` of the episode (a state file renders just those)."""
-    if not 0 <= episode < demos.num_episodes:
-        raise DemoFormatError(f"{demos.path}: episode {episode} out of range: the file has {demos.num_episodes}")
+    check_episode(demos, episode)
     step_sl = demos.episode_slices()[episode]
     obs_sl = demos.episode_slices(1)[episode]
     rewards = demos.rewards[step_sl] if demos.rewards is not None else np.zeros(step_sl.stop - step_sl.start)
@@ -58,6 +62,7 @@ def write_view(demos: Demos, out: str | Path, episode: int = 0, image_size: int 
     if suffix not in (".png", ".mp4", ".gif"):
         raise DemoFormatError(f"{out}: --out must end in .png, .mp4 or .gif")
     if suffix == ".png":
+        check_episode(demos, episode)
         n_obs = int(demos.episode_steps[episode]) + 1
         pick = np.linspace(0, n_obs - 1, 12).astype(int)  # 12 of the episode's observations, rendered alone
         frames, cum = episode_frames(demos, episode, image_size, picks=pick)
