@@ -332,8 +332,9 @@ def test_patch_discriminator_tells_expert_from_random_frames(tmp_path):
 
     torch.manual_seed(0)
     size, repeat = 32, 2
+    # the default frame cache: the smoke runs of the other tests render these same frames
     expert = demo_replay(load_demos(bundled_demos_path("cartpole_swingup")), image_size=size, action_repeat=repeat,
-                         fast_render=True, cache_dir=tmp_path, check=False)
+                         fast_render=True, check=False)
     env = make_env("cartpole_swingup", seed=5, image_size=size, action_repeat=repeat, fast_render=True)
     rng = np.random.default_rng(0)
     obs, _ = env.reset()
