@@ -34,4 +34,6 @@ def load_checkpoint(path: Path, map_location: str | torch.device = "cpu") -> dic
     try:
         return torch.load(path, map_location=map_location, weights_only=True)
     except Exception as exc:  # truncated, foreign, or contains code
-        raise CheckpointError(f"{path}: not a loadable checkpoint ({type(exc).__name__}: {exc})") from None
+        # torch's own message runs over several lines of advice; its first sentence says what went wrong
+        first = next((line.strip() for line in str(exc).splitlines() if line.strip()), "").split(". ")[0]
+        raise CheckpointError(f"{path}: not a loadable checkpoint ({type(exc).__name__}: {first})") from None
