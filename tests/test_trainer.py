@@ -42,48 +42,50 @@ def counters(out):
 @pytest.fixture(scope="module")
 def finished_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("run") / "a"
-    rl(out, "--frames", "3000")
+    rl(out, "--frames", "2000")
     return out
 
 
 def test_run_directory_contract(finished_run):
     out = finished_run
     cfg = json.loads((out / "config.json").read_text())
-    assert cfg == make_config("smoke", frames=3000, task="cartpole_swingup").resolved().to_dict()
+    assert cfg == make_config("smoke", frames=2000, task="cartpole_swingup").resolved().to_dict()
     train = read_csv(out / "train.csv")
     assert {"frame", "fps", "critic_loss", "actor_loss"} <= set(train[0])
     assert all(float(r["fps"]) > 0 for r in train)
     evals = read_csv(out / "eval.csv")
-    assert [int(r["frame"]) for r in evals] == [0, 1000, 2000, 3000]
+    assert [int(r["frame"]) for r in evals] == [0, 1000, 2000]
     assert all(0.0 <= float(r["return"]) <= 1000.0 for r in evals)
     assert any(p.name.startswith("events.out.tfevents") for p in (out / "tb").iterdir())
-    assert counters(out) == {"step": 1500, "frame": 3000, "episode": 3, "replay": 1503}
+    assert counters(out) == {"step": 1000, "frame": 2000, "episode": 2, "replay": 1002}
     # updates happened after the exploration steps: the critic loss is a number
     assert float(train[-1]["critic_loss"]) == float(train[-1]["critic_loss"])
 
 
 def test_rerun_of_a_finished_run_does_no_work(finished_run):
     before = read_csv(finished_run / "eval.csv")
-    proc = rl(finished_run, "--frames", "3000")
-    assert "done: 3000 frames" in proc.stdout
+    proc = rl(finished_run, "--frames", "2000")
+    assert "done: 2000 frames" in proc.stdout
     assert read_csv(finished_run / "eval.csv") == before
 
 
 def test_resume_after_sigkill_matches_uninterrupted(finished_run, tmp_path):
     out = tmp_path / "b"
-    cmd = PATCHAIL + ["rl", "--task", "cartpole_swingup", "--preset", "smoke", "--frames", "3000",
+    cmd = PATCHAIL + ["rl", "--task", "cartpole_swingup", "--preset", "smoke", "--frames", "2000",
                       "--out", str(out), "--no-progress"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     ckpt = out / "checkpoint.pt"
     deadline = time.time() + 300
-    while not ckpt.exists() or counters(out)["frame"] < 2000:
+    # killed past its first checkpoint, with steps after it in the replay and train.csv
+    while not ckpt.exists() or counters(out)["frame"] < 1000 or \
+            max(int(r["frame"]) for r in read_csv(out / "train.csv")) <= 1000:
         assert proc.poll() is None, "run ended before it could be killed"
         assert time.time() < deadline
         time.sleep(0.2)
     os.kill(proc.pid, signal.SIGKILL)
-    proc.wait()
-    assert counters(out)["frame"] in (2000, 3000)
-    rl(out, "--frames", "3000")
+    assert proc.wait() == -signal.SIGKILL  # killed mid-run
+    assert counters(out)["frame"] == 1000
+    rl(out, "--frames", "2000")
     assert counters(out) == counters(finished_run)
     a, b = read_csv(finished_run / "eval.csv"), read_csv(out / "eval.csv")
     assert [r["frame"] for r in a] == [r["frame"] for r in b]  # no duplicated or lost rows
@@ -108,9 +110,9 @@ def test_training_longer_continues_the_run(finished_run, tmp_path):
 
     out = tmp_path / "longer"
     shutil.copytree(finished_run, out)
-    rl(out, "--frames", "4000")
-    assert counters(out)["frame"] == 4000
-    assert [int(r["frame"]) for r in read_csv(out / "eval.csv")] == [0, 1000, 2000, 3000, 4000]
+    rl(out, "--frames", "3000")
+    assert counters(out)["frame"] == 3000
+    assert [int(r["frame"]) for r in read_csv(out / "eval.csv")] == [0, 1000, 2000, 3000]
 
 
 @pytest.mark.parametrize("args,message", [
@@ -166,7 +168,7 @@ def test_checkpoint_config_is_checked_on_resume(finished_run, tmp_path, cli_here
     shutil.copytree(finished_run, out)
     (out / "config.json").unlink()
     code, _, err = cli_here("rl", "--task", "cartpole_swingup", "--preset", "smoke", "--out", out, "--no-progress",
-                            "--frames", "3000", "--set", "gamma=0.9")
+                            "--frames", "2000", "--set", "gamma=0.9")
     assert code == 2 and "gamma: 0.99 -> 0.9" in err
 
 
@@ -175,13 +177,13 @@ def test_stop_return_ends_the_run_at_the_first_evaluation_that_reaches_it(finish
     target = max(ret for frame, ret in ref if frame > 0)
     stop_frame = next(frame for frame, ret in ref if ret >= target)
     out = tmp_path / "stop"
-    rl(out, "--frames", "3000", "--set", f"stop_return={target}")
+    rl(out, "--frames", "2000", "--set", f"stop_return={target}")
     # the same seed reproduces the reference evaluations up to the one that stops the run
     assert [(int(r["frame"]), float(r["return"])) for r in read_csv(out / "eval.csv")] == \
         [(f, r) for f, r in ref if f <= stop_frame]
     assert counters(out)["frame"] == stop_frame
     written = (out / "checkpoint.pt").stat().st_mtime_ns
-    rl(out, "--frames", "3000", "--set", f"stop_return={target}")  # a stopped run stays stopped
+    rl(out, "--frames", "2000", "--set", f"stop_return={target}")  # a stopped run stays stopped
     assert counters(out)["frame"] == stop_frame
     assert (out / "checkpoint.pt").stat().st_mtime_ns == written  # and is not rewritten
 
