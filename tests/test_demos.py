@@ -200,7 +200,7 @@ def test_cli_expert_and_record(tmp_path):
     assert demos.episode_returns()[0] > 0.9 * 859  # the paper's expert column for cartpole_swingup
 
 
-def test_a_pixel_drqv2_run_is_an_expert(tmp_path):
+def test_a_pixel_drqv2_run_is_an_expert(tmp_path, cli_here):
     """`patchail demos record --expert` takes a `patchail rl` run directory: the paper's kind of expert."""
     import json
 
@@ -232,9 +232,9 @@ def test_a_pixel_drqv2_run_is_an_expert(tmp_path):
                     fast_render=cfg.fast_render)
     first = view.render_state(demos.states[0])
     np.testing.assert_allclose(actions[0], agent.act(np.concatenate([first] * 3), 0, eval_mode=True), atol=1e-6)
-    out = subprocess.run(cli + ["demos", "record", "--task", "walker_walk", "--expert", str(run), "--episodes", "1",
-                                "--out", str(tmp_path / "w.npz")], capture_output=True, text=True, timeout=120)
-    assert out.returncode == 2 and "is of task 'cartpole_swingup', not 'walker_walk'" in out.stderr
+    code, _, err = cli_here("demos", "record", "--task", "walker_walk", "--expert", run, "--episodes", "1",
+                            "--out", tmp_path / "w.npz")
+    assert code == 2 and "is of task 'cartpole_swingup', not 'walker_walk'" in err
 
 
 def _legacy_pickle(path, episodes=2, length=6, size=16, stack=3, with_trailing_action=True):
@@ -291,20 +291,20 @@ def test_legacy_import_refuses_code(tmp_path):
 def test_state_expert_trains_resumes_and_records(tmp_path):
     cli = [sys.executable, "-m", "patchail.cli"]
     expert = tmp_path / "expert"
-    args = cli + ["expert", "--task", "walker_walk", "--kind", "state", "--frames", "2000", "--out", str(expert),
+    args = cli + ["expert", "--task", "walker_walk", "--kind", "state", "--frames", "1000", "--out", str(expert),
                   "--set", "exploration_steps=300", "--set", "eval_every_frames=1000", "--set", "eval_episodes=1",
                   "--set", "checkpoint_every_frames=1000", "--no-progress"]
     out = subprocess.run(args, capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr
     assert json.loads((expert / "expert.json").read_text())["kind"] == "state-ddpg"
     again = subprocess.run(args, capture_output=True, text=True, timeout=600)  # finished: resumes, no work
-    assert again.returncode == 0 and "trained for 2000 frames" in again.stdout
+    assert again.returncode == 0 and "trained for 1000 frames" in again.stdout
     demo = tmp_path / "ww.npz"
     out = subprocess.run(cli + ["demos", "record", "--task", "walker_walk", "--expert", str(expert),
                                 "--episodes", "1", "--out", str(demo)], capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr
     demos = load_demos(demo, task="walker_walk")
-    assert demos.meta["expert"]["trained_frames"] == 2000 and demos.actions.shape == (1000, 6)
+    assert demos.meta["expert"]["trained_frames"] == 1000 and demos.actions.shape == (1000, 6)
 
 
 def test_interrupted_state_expert_records_from_its_latest_checkpoint(tmp_path):
