@@ -191,7 +191,7 @@ def test_atari_imitation_resumes_exactly(freeway_demos, tmp_path):
     assert {"rewards.png", "attention.png", "gradcam.png"} <= set(summary["files"])
 
 
-def test_rl_unplugged_pickle_imports_as_grayscale_pixel_demos(tmp_path):
+def test_rl_unplugged_pickle_imports_as_grayscale_pixel_demos(tmp_path, cli_here):
     import pickle
 
     rng = np.random.default_rng(0)
@@ -204,10 +204,10 @@ def test_rl_unplugged_pickle_imports_as_grayscale_pixel_demos(tmp_path):
     src = tmp_path / "pong.pkl"
     src.write_bytes(pickle.dumps([obs, terminals, actions, rewards]))
     out = tmp_path / "pong.npz"
-    subprocess.run(PATCHAIL + ["demos", "import", str(src), "--task", "pong", "--out", str(out)], check=True,
-                   capture_output=True)
-    info = json.loads(subprocess.run(PATCHAIL + ["demos", "info", str(out), "--json"], check=True,
-                                     capture_output=True, text=True).stdout)
+    assert cli_here("demos", "import", src, "--task", "pong", "--out", out)[0] == 0
+    code, stdout, _ = cli_here("demos", "info", out, "--json")
+    assert code == 0
+    info = json.loads(stdout)
     assert info["episodes"] == 2 and info["frames_per_episode"] == [28, 20]  # 7 and 5 steps, 4 frames each
     assert info["return_mean"] == pytest.approx((rewards[0, :7].sum() + rewards[1, :5].sum()) / 2)
     demos = load_demos(out, task="pong")
@@ -218,10 +218,8 @@ def test_rl_unplugged_pickle_imports_as_grayscale_pixel_demos(tmp_path):
     assert batch.obs.shape == (4, 4, 84, 84)
     bad = tmp_path / "bad.pkl"
     bad.write_bytes(pickle.dumps([obs[:, :, :3], terminals, actions, rewards]))
-    proc = subprocess.run(PATCHAIL + ["demos", "import", str(bad), "--task", "pong", "--out", str(out)],
-                          capture_output=True, text=True)
-    assert proc.returncode != 0 and "observations must be (N, T, 4, 84, 84)" in proc.stderr
-    assert "Traceback" not in proc.stderr
+    code, _, err = cli_here("demos", "import", bad, "--task", "pong", "--out", out)
+    assert code == 2 and "observations must be (N, T, 4, 84, 84)" in err and len(err.strip().splitlines()) == 1
 
 
 def test_an_interrupted_atari_recording_continues_where_it_stopped(freeway_demos, tmp_path):

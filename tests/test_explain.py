@@ -164,7 +164,7 @@ def test_patch_gradcam_labels_are_complementary(patch_run):
     assert ((expert.flatten(1).amax(1) > 0) | (other.flatten(1).amax(1) > 0)).all()
 
 
-def test_comparison_figure_of_several_runs(patch_run, tmp_path):
+def test_comparison_figure_of_several_runs(patch_run, tmp_path, cli_here):
     from PIL import Image
 
     from patchail.config import make_config
@@ -182,5 +182,5 @@ def test_comparison_figure_of_several_runs(patch_run, tmp_path):
     with Image.open(out) as im:
         assert im.size[0] > 800 and im.size[1] > 300  # 6 columns, 2 rows
         assert np.asarray(im.convert("L")).std() > 5
-    proc = subprocess.run(PATCHAIL + ["explain", "--runs", str(patch_run)], capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 2 and "--runs needs --out" in proc.stderr
+    code, _, err = cli_here("explain", "--runs", patch_run)
+    assert code == 2 and "--runs needs --out" in err
