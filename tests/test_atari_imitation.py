@@ -140,10 +140,9 @@ def frame_of(out):
     return int(load_checkpoint(out / "checkpoint.pt")["counters"]["frame"])
 
 
-@pytest.mark.parametrize("method", IMITATION_METHODS)
-def test_every_method_trains_on_freeway_and_resumes_after_sigkill(method, freeway_demos, tmp_path):
-    out = tmp_path / method
-    proc = subprocess.Popen(smoke_cmd(out, method, freeway_demos), stdout=subprocess.DEVNULL,
+def kill_after_first_checkpoint(out, method, demos):
+    """Start a smoke run on freeway and SIGKILL it once its first checkpoint (frame 160) is written."""
+    proc = subprocess.Popen(smoke_cmd(out, method, demos), stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL, env={**os.environ, "OMP_NUM_THREADS": "1"})
     deadline = time.time() + 300
     while not (out / "checkpoint.pt").exists() or frame_of(out) < 160:
@@ -153,8 +152,11 @@ def test_every_method_trains_on_freeway_and_resumes_after_sigkill(method, freewa
     os.kill(proc.pid, signal.SIGKILL)
     assert proc.wait() == -signal.SIGKILL  # killed mid-run, after its first checkpoint
     assert frame_of(out) < 480
-    done = run(smoke_cmd(out, method, freeway_demos))
-    assert f"done: {method} 480 frames" in done.stdout
+
+
+def check_resumed_run(out, method, stdout):
+    """What every method's killed-and-resumed freeway run must show."""
+    assert f"done: {method} 480 frames" in stdout
     evals = [int(r["frame"]) for r in csv.DictReader(open(out / "eval.csv"))]
     assert evals == [0, 480]
     cfg = json.loads((out / "config.json").read_text())
@@ -166,19 +168,19 @@ def test_every_method_trains_on_freeway_and_resumes_after_sigkill(method, freewa
     assert np.isfinite(float(rows[-1][key]))
 
 
+# patchail's run is checked, more strictly, by test_atari_imitation_resumes_exactly
+@pytest.mark.parametrize("method", [m for m in IMITATION_METHODS if m != "patchail"])
+def test_every_method_trains_on_freeway_and_resumes_after_sigkill(method, freeway_demos, tmp_path):
+    out = tmp_path / method
+    kill_after_first_checkpoint(out, method, freeway_demos)
+    check_resumed_run(out, method, run(smoke_cmd(out, method, freeway_demos)).stdout)
+
+
 def test_atari_imitation_resumes_exactly(freeway_demos, tmp_path):
     a, b = tmp_path / "a", tmp_path / "b"
     run(smoke_cmd(a, "patchail", freeway_demos))
-    proc = subprocess.Popen(smoke_cmd(b, "patchail", freeway_demos), stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL, env={**os.environ, "OMP_NUM_THREADS": "1"})
-    deadline = time.time() + 300
-    while not (b / "checkpoint.pt").exists() or frame_of(b) < 160:
-        assert proc.poll() is None, "run ended before it could be killed"
-        assert time.time() < deadline
-        time.sleep(0.05)
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.wait()
-    run(smoke_cmd(b, "patchail", freeway_demos))
+    kill_after_first_checkpoint(b, "patchail", freeway_demos)
+    check_resumed_run(b, "patchail", run(smoke_cmd(b, "patchail", freeway_demos)).stdout)
     ca, cb = (load_checkpoint(d / "checkpoint.pt") for d in (a, b))
     drop = lambda c: {k: v for k, v in c.items() if k != "elapsed"}  # noqa: E731 (wall time differs)
     assert drop(ca["counters"]) == drop(cb["counters"])

@@ -228,7 +228,29 @@ def train(out, method, *extra, check=True, frames=1200):
     return proc
 
 
-@pytest.mark.parametrize("method", IMITATION_METHODS)
+def check_finished_run(out, method, frames, stdout):
+    """What every method's finished smoke run (3 demos, evaluations at 0, half and all frames) must show."""
+    assert f"done: {method} {frames} frames" in stdout
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["method"] == method and cfg["episodes"] == 3
+    added = load_checkpoint(out / "checkpoint.pt")["replay"]["added"]
+    # the true reward (>= 0 on cartpole) never reaches the learner: the replay's reward files hold
+    # zeros, or ROT's optimal-transport rewards, minus a transport cost
+    rewards = np.concatenate([np.load(f) for f in sorted((out / "replay").glob("rewards_*.npy"))])
+    assert len(rewards) >= added > 0
+    if method_class(method).rewards_at_episode_end:
+        assert (rewards[:added] <= 0).all() and (rewards[:added] < 0).any()
+    else:
+        assert not np.any(rewards)
+    evals = list(csv.DictReader(open(out / "eval.csv")))
+    assert [int(r["frame"]) for r in evals] == [0, frames // 2, frames]
+    train_rows = list(csv.DictReader(open(out / "train.csv")))
+    key = {"bc": "bc_loss", "rot": "critic_loss"}.get(method, "loss")  # rot has no discriminator
+    assert np.isfinite(float(train_rows[-1][key]))
+
+
+# patchail's run is checked by test_imitation_resumes_exactly_after_sigkill
+@pytest.mark.parametrize("method", [m for m in IMITATION_METHODS if m != "patchail"])
 def test_every_method_runs_end_to_end(method, tmp_path):
     extra = ["--bc-weight", "0.5"] if method == "shared-enc" else []  # BC on top of an AIL method too
     frames = 800  # 200 agent steps of exploration, then 200 with updates
@@ -236,23 +258,7 @@ def test_every_method_runs_end_to_end(method, tmp_path):
         extra, frames = ["--set", "log_every_frames=200"], 1200
     proc = train(tmp_path / method, method, "--episodes", "3", "--set", f"eval_every_frames={frames // 2}", *extra,
                  frames=frames)
-    assert f"done: {method} {frames} frames" in proc.stdout
-    cfg = json.loads((tmp_path / method / "config.json").read_text())
-    assert cfg["method"] == method and cfg["episodes"] == 3
-    added = load_checkpoint(tmp_path / method / "checkpoint.pt")["replay"]["added"]
-    # the true reward (>= 0 on cartpole) never reaches the learner: the replay's reward files hold
-    # zeros, or ROT's optimal-transport rewards, minus a transport cost
-    rewards = np.concatenate([np.load(f) for f in sorted((tmp_path / method / "replay").glob("rewards_*.npy"))])
-    assert len(rewards) >= added > 0
-    if method_class(method).rewards_at_episode_end:
-        assert (rewards[:added] <= 0).all() and (rewards[:added] < 0).any()
-    else:
-        assert not np.any(rewards)
-    evals = list(csv.DictReader(open(tmp_path / method / "eval.csv")))
-    assert [int(r["frame"]) for r in evals] == [0, frames // 2, frames]
-    train_rows = list(csv.DictReader(open(tmp_path / method / "train.csv")))
-    key = {"bc": "bc_loss", "rot": "critic_loss"}.get(method, "loss")  # rot has no discriminator
-    assert np.isfinite(float(train_rows[-1][key]))
+    check_finished_run(tmp_path / method, method, frames, proc.stdout)
 
 
 def test_ablation_flags_reach_the_config(tmp_path):
@@ -271,8 +277,8 @@ def counters(out):
 
 def test_imitation_resumes_exactly_after_sigkill(tmp_path):
     a, b = tmp_path / "a", tmp_path / "b"
-    often = ["--set", "checkpoint_every_frames=600", "--set", "log_every_frames=200"]
-    train(a, "patchail", *often, frames=1200)
+    often = ["--episodes", "3", "--set", "checkpoint_every_frames=600", "--set", "log_every_frames=200"]
+    check_finished_run(a, "patchail", 1200, train(a, "patchail", *often, frames=1200).stdout)
     cmd = PATCHAIL + ["train", "--method", "patchail", "--task", "cartpole_swingup", "--preset", "smoke",
                       "--frames", "1200", "--out", str(b), "--no-progress", "--set", "exploration_steps=200",
                       "--set", "eval_every_frames=600", *often]
