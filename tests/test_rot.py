@@ -110,9 +110,15 @@ def test_rewards_are_scaled_once_by_the_first_episode():
     assert agent.ot_scale == scale and float(second.abs().sum()) != pytest.approx(10.0)
 
 
-def run(out, frames=2000, check=True):
-    cmd = PATCHAIL + ["train", "--method", "rot", "--task", "cartpole_swingup", "--preset", "smoke", "--episodes", "1",
-                      "--frames", str(frames), "--out", str(out), "--no-progress", "--set", "eval_every_frames=1000"]
+def rot_cmd(out, frames=1600):
+    # the first episode ends at frame 1000 (its OT rewards come then), with a checkpoint there
+    return PATCHAIL + ["train", "--method", "rot", "--task", "cartpole_swingup", "--preset", "smoke", "--episodes",
+                       "1", "--frames", str(frames), "--out", str(out), "--no-progress", "--set",
+                       "eval_every_frames=1000", "--set", "log_every_frames=200"]
+
+
+def run(out, frames=1600, check=True):
+    cmd = rot_cmd(out, frames)
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env={**os.environ, "OMP_NUM_THREADS": "1"})
     if check:
         assert proc.returncode == 0, proc.stderr
@@ -122,16 +128,14 @@ def run(out, frames=2000, check=True):
 def test_rot_trains_end_to_end_and_resumes_exactly_after_sigkill(tmp_path):
     a, b = tmp_path / "a", tmp_path / "b"
     proc = run(a)
-    assert "pretrained on the demos for 20 steps" in proc.stdout and "done: rot 2000 frames" in proc.stdout
+    assert "pretrained on the demos for 20 steps" in proc.stdout and "done: rot 1600 frames" in proc.stdout
     state = load_checkpoint(a / "checkpoint.pt")
     assert state["agent"]["pretrained_steps"] == 20 and np.isfinite(state["agent"]["ot_scale"])
-    rewards = np.concatenate([np.load(f) for f in sorted((a / "replay").glob("rewards_*.npy"))])[:2000]
+    rewards = np.concatenate([np.load(f) for f in sorted((a / "replay").glob("rewards_*.npy"))])[:1600]
     assert (rewards[1:500] < 0).all()  # the finished first episode got its OT rewards (minus a cost)
     train = list(csv.DictReader(open(a / "train.csv")))
     assert np.isfinite(float(train[-1]["q_filter"])) and np.isfinite(float(train[-1]["critic_loss"]))
-    cmd = PATCHAIL + ["train", "--method", "rot", "--task", "cartpole_swingup", "--preset", "smoke", "--episodes", "1",
-                      "--frames", "2000", "--out", str(b), "--no-progress", "--set", "eval_every_frames=1000"]
-    killed = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    killed = subprocess.Popen(rot_cmd(b), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                               env={**os.environ, "OMP_NUM_THREADS": "1"})
     deadline = time.time() + 300
     # killed once the run is past its first checkpoint (frame 1000): train.csv has a row beyond it
