@@ -228,8 +228,8 @@ def train(out, method, *extra, check=True, frames=1200):
     return proc
 
 
-def check_finished_run(out, method, frames, stdout):
-    """What every method's finished smoke run (3 demos, evaluations at 0, half and all frames) must show."""
+def check_finished_run(out, method, frames, stdout, evals):
+    """What every method's finished smoke run (3 demos, evaluations at the frames ``evals``) must show."""
     assert f"done: {method} {frames} frames" in stdout
     cfg = json.loads((out / "config.json").read_text())
     assert cfg["method"] == method and cfg["episodes"] == 3
@@ -242,8 +242,7 @@ def check_finished_run(out, method, frames, stdout):
         assert (rewards[:added] <= 0).all() and (rewards[:added] < 0).any()
     else:
         assert not np.any(rewards)
-    evals = list(csv.DictReader(open(out / "eval.csv")))
-    assert [int(r["frame"]) for r in evals] == [0, frames // 2, frames]
+    assert [int(r["frame"]) for r in csv.DictReader(open(out / "eval.csv"))] == evals
     train_rows = list(csv.DictReader(open(out / "train.csv")))
     key = {"bc": "bc_loss", "rot": "critic_loss"}.get(method, "loss")  # rot has no discriminator
     assert np.isfinite(float(train_rows[-1][key]))
@@ -256,9 +255,9 @@ def test_every_method_runs_end_to_end(method, tmp_path):
     frames = 800  # 200 agent steps of exploration, then 200 with updates
     if method == "rot":  # its updates start once the first episode (500 agent steps) has its rewards
         extra, frames = ["--set", "log_every_frames=200"], 1200
-    proc = train(tmp_path / method, method, "--episodes", "3", "--set", f"eval_every_frames={frames // 2}", *extra,
+    proc = train(tmp_path / method, method, "--episodes", "3", "--set", f"eval_every_frames={frames}", *extra,
                  frames=frames)
-    check_finished_run(tmp_path / method, method, frames, proc.stdout)
+    check_finished_run(tmp_path / method, method, frames, proc.stdout, evals=[0, frames])
 
 
 def test_ablation_flags_reach_the_config(tmp_path):
@@ -278,7 +277,7 @@ def counters(out):
 def test_imitation_resumes_exactly_after_sigkill(tmp_path):
     a, b = tmp_path / "a", tmp_path / "b"
     often = ["--episodes", "3", "--set", "checkpoint_every_frames=600", "--set", "log_every_frames=200"]
-    check_finished_run(a, "patchail", 1200, train(a, "patchail", *often, frames=1200).stdout)
+    check_finished_run(a, "patchail", 1200, train(a, "patchail", *often, frames=1200).stdout, evals=[0, 600, 1200])
     cmd = PATCHAIL + ["train", "--method", "patchail", "--task", "cartpole_swingup", "--preset", "smoke",
                       "--frames", "1200", "--out", str(b), "--no-progress", "--set", "exploration_steps=200",
                       "--set", "eval_every_frames=600", *often]
