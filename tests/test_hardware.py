@@ -169,3 +169,41 @@ def test_an_agent_built_from_an_unresolved_config_decides_auto(monkeypatch):
         assert agent.device.type == "cpu" and agent.cfg.precision == want
         assert make_agent((9, 32, 32), 1, make_config("smoke", method="patchail", device="auto",
                                                       precision="auto")).learner.cfg.precision == want
+
+
+_FREED_MEMORY_PROBE = """
+import ctypes, sys
+import torch
+from patchail.hardware import keep_freed_memory
+
+class MallInfo2(ctypes.Structure):  # glibc's struct mallinfo2: ten size_t fields
+    _fields_ = [(name, ctypes.c_size_t) for name in
+                ("arena", "ordblks", "smblks", "hblks", "hblkhd", "usmblks", "fsmblks", "uordblks", "fordblks",
+                 "keepcost")]
+
+libc = ctypes.CDLL("libc.so.6")
+libc.mallinfo2.restype = MallInfo2
+if sys.argv[1] == "keep":
+    assert keep_freed_memory()
+MiB48 = 48 << 20
+before = libc.mallinfo2()
+x = torch.ones(MiB48 // 4)  # float32: above glibc's largest default mapping threshold (32 MiB)
+mapped = libc.mallinfo2().hblkhd - before.hblkhd
+del x
+free_in_heap = libc.mallinfo2().fordblks - before.fordblks
+print(mapped >= MiB48, free_in_heap >= MiB48 - (1 << 20))  # give or take small chunks reused meanwhile
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's allocator")
+def test_keep_freed_memory_serves_large_buffers_from_the_heap_and_keeps_them():
+    # a fresh process each: the setting is process-wide and must not leak into the test process
+    def probe(mode):
+        out = subprocess.run([sys.executable, "-c", _FREED_MEMORY_PROBE, mode], capture_output=True, text=True,
+                             check=True)
+        return out.stdout.split()
+
+    # the C library's default: a fresh mapping for the buffer, returned to the kernel when freed
+    assert probe("default") == ["True", "False"]
+    # kept: the buffer came from the heap, and once freed it stays there for the next one
+    assert probe("keep") == ["False", "True"]

@@ -56,6 +56,8 @@ class Config:
     precision: Precision = _f("fp32", "fp32, bf16 autocast for network forwards (losses stay fp32), or auto "
                                       "(bf16 only on hardware with native bf16: CUDA, AMX-BF16, AVX512-BF16)")
     num_threads: int = _f(0, "torch intra-op threads (0: every core this process may use)")
+    keep_freed_memory: bool = _f(True, "reuse freed tensor memory in the process instead of mapping fresh pages "
+                                       "(glibc; faster CPU updates, same numbers; false: the C library's default)")
     # --- replay
     replay_capacity: int = _f(150_000, "steps kept in replay (one frame each)")
     nstep: int = _f(3, "n of the n-step returns")

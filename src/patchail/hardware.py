@@ -63,6 +63,31 @@ def cpu_info(cpuinfo: str | Path = "/proc/cpuinfo") -> CPUInfo:
     return CPUInfo(model, flags)
 
 
+#: glibc ``mallopt`` parameters (``<malloc.h>``).
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
+
+
+def keep_freed_memory(max_buffer_bytes: int = 1 << 30) -> bool:
+    """Serve buffers up to ``max_buffer_bytes`` from the process heap and keep freed heap memory
+    for reuse (glibc ``mallopt``); returns whether the C library took the setting.
+
+    By default glibc maps each large buffer (above 128 KiB to 32 MiB, adapting) freshly from the
+    kernel and unmaps it when freed, so every update's activations are faulted in again page by
+    page; under a hypervisor that is a large share of a CPU update (docs/benchmarks.md). With
+    this, a freed activation buffer is reused by the next update. The cost: the process keeps its
+    peak heap instead of returning it. Process-wide; numerics are unchanged. ``False`` (nothing
+    done) where the C library is not glibc.
+    """
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+        mallopt = libc.mallopt
+    except (OSError, AttributeError):
+        return False
+    return bool(mallopt(_M_MMAP_THRESHOLD, max_buffer_bytes) and mallopt(_M_TRIM_THRESHOLD, max_buffer_bytes))
+
+
 def cuda_available() -> bool:
     import torch
 

@@ -48,7 +48,10 @@ class Encoder(nn.Module):
         strides = check_strides(strides)
         layers: list[nn.Module] = []
         for n, stride in enumerate(strides):
-            layers += [nn.Conv2d(in_channels if n == 0 else channels, channels, 3, stride=stride), nn.ReLU()]
+            # in place: the convolution's backward needs its input, not its output, so the ReLU may
+            # overwrite the output; saves a fresh buffer (and its page faults) per layer
+            layers += [nn.Conv2d(in_channels if n == 0 else channels, channels, 3, stride=stride),
+                       nn.ReLU(inplace=True)]
         self.convs = nn.Sequential(*layers)
         side = encoder_side(image_size, strides)
         if side < 1:

@@ -356,13 +356,20 @@ class ReplayBuffer:
     def gather(self, idx: np.ndarray, next_obs_1: bool = False, pairs: bool = False) -> ReplayBatch:
         """Assemble the batch for step indices ``idx`` (see :meth:`sample`)."""
         reward, discount, last = self.nstep_targets(idx)
-        obs_seq, pair_weight = self.pair_sequence(idx, last) if pairs else (None, None)
+        if pairs:
+            # the sequence's ends are the stacks at idx and at min(idx + n, last) = last: views, not
+            # two more gathers from the frame files
+            obs_seq, pair_weight = self.pair_sequence(idx, last)
+            obs, next_obs = obs_seq[:, 0], obs_seq[:, -1]
+        else:
+            obs_seq = pair_weight = None
+            obs, next_obs = self._stacks(idx), self._stacks(last)
         return ReplayBatch(
-            obs=self._stacks(idx),
+            obs=obs,
             action=torch.from_numpy(self._get("actions", idx + 1)),
             reward=torch.from_numpy(reward),
             discount=torch.from_numpy(discount),
-            next_obs=self._stacks(last),
+            next_obs=next_obs,
             next_obs_1=self._stacks(idx + 1) if next_obs_1 else None,
             obs_seq=obs_seq,
             pair_weight=pair_weight,

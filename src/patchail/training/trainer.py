@@ -30,6 +30,7 @@ from patchail.config import Config, ConfigError, config_from_dict, saved_default
 from patchail.data import ReplayBatch, ReplayBuffer
 from patchail.envs import make_env
 from patchail.errors import PatchailError
+from patchail.hardware import keep_freed_memory
 from patchail.io import CSVLog, atomic_write_json
 from patchail.training.checkpoint import CHECKPOINT_NAME, load_checkpoint, save_checkpoint
 
@@ -127,6 +128,8 @@ class Trainer:
             raise ConfigError("config key 'device' is cuda but torch sees no CUDA device "
                               f"(torch {torch.__version__}); use --device cpu or a CUDA build of torch")
         torch.set_num_threads(cfg.num_threads)
+        if cfg.keep_freed_memory:
+            keep_freed_memory()
         env_kwargs = dict(action_repeat=cfg.action_repeat, frame_stack=cfg.frame_stack,
                           image_size=cfg.image_size, fast_render=cfg.fast_render, obs_type=cfg.obs_type,
                           max_episode_steps=cfg.max_episode_steps)
