@@ -240,8 +240,11 @@ def main() -> None:
                 put(f"PatchAIL update ms, paper nets (84px, disc 32/64/128), batch {bs}, {precision}",
                     pupd[bs, precision])
             put(f"PatchAIL bf16 / fp32 update time, batch {bs}", pupd[bs, "bf16"] / pupd[bs, "fp32"], "{:.2f}x")
+        from patchail.config import make_config
+
         for method in ("patchail", "patchail-w", "shared-enc", "indep-enc"):
-            put(f"{method} update ms, cpu preset (64px, batch 128, disc batch 64, bf16)",
+            size = make_config("cpu", method=method).image_size
+            put(f"{method} update ms, cpu preset ({size}px, batch 128, disc batch 64, bf16)",
                 patchail_update_ms("cpu", 128, "bf16", reps, method=method))
         put("patchail update ms, cpu preset, pose discriminator (--no-pair --disc-frames 1)",
             patchail_update_ms("cpu", 128, "bf16", reps, disc_pair=False, disc_frames=1))

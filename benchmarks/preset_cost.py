@@ -24,13 +24,14 @@ from patchail.data import random_replay_batch
 #: (label, overrides of the cpu preset); the first is the preset itself.
 VARIANTS = [
     ("cpu preset", {}),
+    ("the preset before: 64 px, encoder_strides=2,1,1,1 disc_strides=2,1,1,1",
+     {"image_size": 64, "encoder_strides": "2,1,1,1", "disc_strides": "2,1,1,1"}),
+    ("image_size=64", {"image_size": 64}),
     ("image_size=48", {"image_size": 48}),
+    ("encoder_strides=2,1,1,1", {"encoder_strides": "2,1,1,1"}),
+    ("disc_strides=2,1,1,1", {"disc_strides": "2,1,1,1"}),
     ("disc_batch_size=32", {"disc_batch_size": 32}),
-    ("encoder_strides=2,2,1,1", {"encoder_strides": "2,2,1,1"}),
-    ("disc_strides=2,2,1,1", {"disc_strides": "2,2,1,1"}),
-    ("encoder_strides=2,2,1,1 disc_strides=2,2,1,1", {"encoder_strides": "2,2,1,1", "disc_strides": "2,2,1,1"}),
-    ("encoder_strides=2,2,1,1 disc_strides=2,2,1,1 disc_batch_size=32",
-     {"encoder_strides": "2,2,1,1", "disc_strides": "2,2,1,1", "disc_batch_size": 32}),
+    ("batch_size=96", {"batch_size": 96}),
 ]
 
 

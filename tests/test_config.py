@@ -93,9 +93,16 @@ def test_cpu_preset_imitation_defaults(method, pair, frames_seen):
     c = make_config("cpu", method=method)
     assert (c.frames, c.std_schedule, c.update_every_steps) == (200_000, "linear(1.0,0.1,12500)", 2)
     assert (c.disc_pair, c.disc_frames, c.disc_width) == (pair, frames_seen, 8)
+    # cheaper geometry: every imitation method at 56 px, a second encoder stride, and for the
+    # patch discriminators a second stride too
+    assert (c.image_size, c.encoder_strides, c.disc_strides) == (56, "2,2,1,1", "2,2,1,1" if not pair else "")
     # explicit values win over the preset's method defaults; other presets and rl keep theirs
     assert make_config("cpu", method=method, frames=5000, disc_pair=True, disc_frames=0).frames == 5000
     p = make_config("paper", method=method)
     assert (p.frames, p.disc_pair, p.disc_frames, p.std_schedule) == (1_000_000, True, 0, "linear(1.0,0.1,500000)")
     r = make_config("cpu")
     assert (r.frames, r.disc_pair, r.disc_frames, r.std_schedule) == (100_000, True, 0, "linear(1.0,0.1,5000)")
+    assert (r.image_size, r.encoder_strides) == (64, "2,2,1,1")
+    # Atari keeps the Nature-CNN (the encoder strides do not apply) and its 84 px
+    a = make_config("cpu", method=method, task="freeway")
+    assert (a.image_size, a.encoder_strides, a.disc_strides) == (84, "2,1,1,1", "")

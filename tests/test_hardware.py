@@ -76,7 +76,8 @@ def test_default_preset_follows_cuda(monkeypatch):
     assert "changes the method" in lines[1] and "docs/presets.md" in lines[1]
     # the note names what this run's method gets: the pose discriminator only where there is one
     note = run_header("cpu", make_config("cpu", method="patchail").resolved())[1]
-    assert "the pose discriminator" in note and "64 px images, action repeat 8" in note
+    assert "the pose discriminator" in note and "56 px images, action repeat 8" in note
+    assert "64 px images" in lines[1]  # rl keeps 64 px
     assert "pose" not in run_header("cpu", make_config("cpu", method="shared-enc").resolved())[1]
     assert "pose" not in lines[1]  # rl
     atari = run_header("cpu", make_config("cpu", task="freeway").resolved())[1]

@@ -350,6 +350,8 @@ def _cpu() -> Config:
         precision="auto",
         batch_size=128,
         hidden_dim=256,
+        # a second stride of 2: 64 -> 31 -> 15 -> 13 -> 11, about half the cost of an update
+        encoder_strides="2,2,1,1",
         lr=5e-4,
         std_schedule="linear(1.0,0.1,5000)",
         exploration_steps=500,
@@ -439,6 +441,7 @@ ATARI_PRESET_CHANGES: dict[str, dict[str, Any]] = {
               "eval_every_frames": 40_000, "eval_episodes": 10, "gp_form": "two-sided", "gp_output": "sum",
               "reward_clip": 10.0},
     "cpu": {"frame_stack": 4, "action_repeat": 4, "image_size": 84, "fast_render": False, "frames": 400_000,
+            "encoder_strides": "2,1,1,1",  # the DMC encoder's; the Nature-CNN has its own
             "replay_capacity": 100_000, "batch_size": 32, "disc_batch_size": 32, "hidden_dim": 256,
             "lr": 1e-4, "disc_lr": 1e-4, "update_every_steps": 4, "std_schedule": "linear(1.0,0.01,50000)",
             "exploration_steps": 2_000, "eval_every_frames": 40_000, "eval_episodes": 3, "reward_clip": 10.0},

@@ -81,7 +81,9 @@ class ImitationAgent:
     #: Config values the method brings, from the paper's table (an explicit value wins).
     defaults: ClassVar[dict] = {}
     #: Config changes per preset for the DMC tasks (docs/presets.md says why each exists).
-    preset_defaults: ClassVar[dict[str, dict]] = {}
+    #: cpu: 56 px for every imitation method, so that they compare at one size; an imitation update
+    #: (discriminator step, relabelling, learner) costs about 0.75x the one at 64 px
+    preset_defaults: ClassVar[dict[str, dict]] = {"cpu": {"image_size": 56}}
     #: Config changes per preset for the Atari games (they replace :attr:`preset_defaults` there).
     atari_preset_defaults: ClassVar[dict[str, dict]] = {}
 
