@@ -36,6 +36,18 @@ def timeit(fn, reps: int, warmup: int = 2) -> float:
     return statistics.median(times)
 
 
+def rounds_args(doc: str, rounds_help: str, reps: int) -> argparse.Namespace:
+    """The checked ``--threads``, ``--rounds`` and ``--reps`` of a script that times variants in rounds."""
+    parser = argparse.ArgumentParser(description=doc.splitlines()[0])
+    parser.add_argument("--threads", type=int, default=0, help="torch threads (0: every core)")
+    parser.add_argument("--rounds", type=int, default=3, help=rounds_help)
+    parser.add_argument("--reps", type=int, default=reps, help="timed updates per variant and round")
+    args = parser.parse_args()
+    if args.threads < 0 or args.rounds < 1 or args.reps < 1:
+        parser.error("--threads must be >= 0, --rounds and --reps >= 1")
+    return args
+
+
 def env_fps(task: str, fast: bool, steps: int) -> float:
     from patchail.envs import make_env
 

@@ -16,7 +16,6 @@ batches. None of these changes a single number of a run (tests/test_agent.py, te
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import platform
@@ -28,6 +27,8 @@ from pathlib import Path
 
 import numpy as np
 import torch
+
+from bench import rounds_args
 
 HERE = Path(__file__).resolve().parent
 
@@ -99,13 +100,7 @@ def replay_sample_ms(reps: int) -> tuple[float, float, int]:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--threads", type=int, default=0, help="torch threads (0: every core)")
-    parser.add_argument("--rounds", type=int, default=3, help="rounds; each starts one process per allocator setting")
-    parser.add_argument("--reps", type=int, default=6, help="timed updates per variant and round")
-    args = parser.parse_args()
-    if args.threads < 0 or args.rounds < 1 or args.reps < 1:
-        parser.error("--threads must be >= 0, --rounds and --reps >= 1")
+    args = rounds_args(__doc__, "rounds; each starts one process per allocator setting", reps=6)
     threads = args.threads or os.cpu_count() or 1
 
     times: dict[tuple[bool, str], list[float]] = {}

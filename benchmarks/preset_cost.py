@@ -11,14 +11,13 @@ updates alone, without acting, rendering and evaluation, which add about 10-20 %
 
 from __future__ import annotations
 
-import argparse
 import os
 import platform
 import statistics
 
 import torch
 
-from bench import imitation_batches, timeit
+from bench import imitation_batches, rounds_args, timeit
 from patchail.data import random_replay_batch
 
 #: (label, overrides of the cpu preset); the first is the preset itself.
@@ -64,13 +63,7 @@ def drqv2_update(overrides: dict):
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--threads", type=int, default=0, help="torch threads (0: every core)")
-    parser.add_argument("--rounds", type=int, default=3, help="rounds over all variants")
-    parser.add_argument("--reps", type=int, default=4, help="timed updates per variant and round")
-    args = parser.parse_args()
-    if args.threads < 0 or args.rounds < 1 or args.reps < 1:
-        parser.error("--threads must be >= 0, --rounds and --reps >= 1")
+    args = rounds_args(__doc__, "rounds over all variants", reps=4)
     torch.set_num_threads(args.threads or os.cpu_count() or 1)
 
     jobs = []
