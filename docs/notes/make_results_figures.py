@@ -225,6 +225,35 @@ def freeway() -> None:
     save(fig, "results_freeway_cpu.png")
 
 
+def current_preset() -> None:
+    """The current cpu preset on the 2.0 GHz Xeon without AMX (fp32): DrQ-v2 and PatchAIL."""
+    fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4.2))
+    for seed, colour in ((0, "tab:blue"), (1, "tab:orange")):
+        name = f"drqv2_cpu_cartpole_swingup_encstrides2211_seed{seed}_eval.csv"
+        if (RESULTS / name).exists():
+            ev = read(name)
+            curve(left, ev["frame"], ev, f"DrQ-v2, seed {seed}", colour)
+    left.axhline(500, color="gray", linestyle=":", linewidth=1, label="500")
+    references(left, demos=False)
+    style(left)
+    left.set_xlim(0, 102_000)
+    left.set_title("DrQ-v2 on the true reward")
+    band_legend(left, loc="upper left", fontsize=9)
+    for seed, colour in ((0, "tab:purple"), (1, "tab:blue"), (2, "tab:cyan")):
+        name = f"patchail_cpu_cartpole_swingup_56px_strides2211_seed{seed}_eval.csv"
+        if (RESULTS / name).exists():
+            ev = read(name)
+            curve(right, ev["frame"], ev, f"PatchAIL, seed {seed}", colour)
+    right.axhline(400, color="gray", linestyle=":", linewidth=1, label="400")
+    references(right)
+    style(right)
+    right.set_xlim(0, 204_000)
+    right.set_title("PatchAIL from 10 demos (no reward)")
+    band_legend(right, loc="upper left", fontsize=9)
+    fig.suptitle("cartpole_swingup, cpu preset, 2.0 GHz Xeon without AMX (fp32, 2 cores)")
+    save(fig, "results_cpu_preset_no_amx.png")
+
+
 if __name__ == "__main__":
     IMAGES.mkdir(exist_ok=True)
     drqv2()
@@ -232,3 +261,4 @@ if __name__ == "__main__":
     methods()
     penalty_forms()
     freeway()
+    current_preset()
