@@ -22,13 +22,12 @@ import platform
 import statistics
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from bench import rounds_args
+from bench import rounds_args, timeit
 
 HERE = Path(__file__).resolve().parent
 
@@ -86,17 +85,8 @@ def replay_sample_ms(reps: int) -> tuple[float, float, int]:
             buf.add(rng.uniform(-1, 1, 1), 0.5, frame, False)
     idx = buf.sample_indices(cfg.batch_size)
     _, _, last = buf.nstep_targets(idx)
-
-    def median_ms(fn) -> float:
-        times = []
-        for _ in range(reps):
-            t = time.perf_counter()
-            fn()
-            times.append(1000 * (time.perf_counter() - t))
-        return statistics.median(times)
-
-    return (median_ms(lambda: buf.gather(idx, pairs=True)),
-            median_ms(lambda: (buf._stacks(idx), buf._stacks(last))), size)
+    return (1000 * timeit(lambda: buf.gather(idx, pairs=True), reps),
+            1000 * timeit(lambda: (buf._stacks(idx), buf._stacks(last)), reps), size)
 
 
 def main() -> None:

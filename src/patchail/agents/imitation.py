@@ -82,7 +82,7 @@ class ImitationAgent:
     defaults: ClassVar[dict] = {}
     #: Config changes per preset for the DMC tasks (docs/presets.md says why each exists).
     #: cpu: 56 px for every imitation method, so that they compare at one size; an imitation update
-    #: (discriminator step, relabelling, learner) costs about 0.75x the one at 64 px
+    #: (discriminator step, relabelling, learner) costs about 0.85x the one at 64 px (benchmarks/preset_cost.py)
     preset_defaults: ClassVar[dict[str, dict]] = {"cpu": {"image_size": 56}}
     #: Config changes per preset for the Atari games (they replace :attr:`preset_defaults` there).
     atari_preset_defaults: ClassVar[dict[str, dict]] = {}

@@ -45,7 +45,7 @@ class PatchAIL(AdversarialImitation):
     has_patches = True
     # cpu: the patch discriminator judges the pose in the newest frame only (docs/imitation.md,
     # "the pose discriminator"; docs/results.md says why)
-    # and a second stride of 2 (12 x 12 patches at 56 px instead of 25 x 25): about 0.7x the update's cost
+    # and a second stride of 2 (12 x 12 patches at 56 px instead of 25 x 25): about 0.6x the update's cost
     preset_defaults = {"cpu": {"disc_pair": False, "disc_frames": 1, "disc_strides": "2,2,1,1"}}
     # Atari: (s, s') pairs of 4-frame stacks as in the paper; narrower on 2 cores (docs/presets.md)
     atari_preset_defaults = {"cpu": {"disc_width": 8}, "smoke": {"disc_width": 8}}
