@@ -112,6 +112,8 @@ def test_resources_for_cpu_cuda_and_packed_runs(monkeypatch):
     assert resources(cpu) == {"num_cpus": 2, "num_gpus": 0}
     smoke = plan_sweep(["cartpole_swingup"], ["rl"], [1], preset="smoke")[0]
     assert resources(smoke) == {"num_cpus": 1, "num_gpus": 0}
+    one_thread = plan_sweep(["cartpole_swingup"], ["patchail"], [1], preset="cpu", sets={"num_threads": 1})[0]
+    assert resources(one_thread) == {"num_cpus": 1, "num_gpus": 0}  # two such runs share 2 cores
     # --set device=cuda and --device cuda reach the resources (not only the preset's device)
     by_set = plan_sweep(["cartpole_swingup"], ["patchail"], [1], preset="cpu", sets={"device": "cuda"})[0]
     by_flag = plan_sweep(["cartpole_swingup"], ["patchail"], [1], preset="cpu", device="cuda")[0]

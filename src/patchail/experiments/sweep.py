@@ -236,11 +236,13 @@ def uses_gpu(spec: RunSpec) -> bool:
 
 def resources(spec: RunSpec, runs_per_gpu: int = 1) -> dict[str, float]:
     """CPUs and GPUs one run needs, from its own config (preset *and* overrides): a GPU run takes
-    ``1 / runs_per_gpu`` of a GPU, so that many share one; a CPU run takes 2 cores (1 for smoke)."""
+    ``1 / runs_per_gpu`` of a GPU, so that many share one; a CPU run takes its ``num_threads``
+    cores where set, else 2 (1 for smoke)."""
     check_runs_per_gpu(runs_per_gpu)
     if uses_gpu(spec):
         return {"num_cpus": max(1, 4 // runs_per_gpu), "num_gpus": 1.0 / runs_per_gpu}
-    return {"num_cpus": 2 if spec.preset in ("cpu", "paper") else 1, "num_gpus": 0}
+    threads = spec.config().num_threads
+    return {"num_cpus": threads if threads > 0 else (2 if spec.preset in ("cpu", "paper") else 1), "num_gpus": 0}
 
 
 
