@@ -199,6 +199,11 @@ def main() -> None:
                         help="foundation: envs, DrQ-v2, replay; patchail: the imitation update; "
                              "experts: the state DDPG update; layout: the encoder's memory layout")
     args = parser.parse_args()
+    from patchail.hardware import keep_freed_memory, resolve_precision
+
+    keep_freed_memory()  # as every training run does (config key keep_freed_memory, on by default)
+    # the cpu-preset rows run in the precision a run picks on this machine (precision: auto)
+    auto = resolve_precision("auto", "cpu")
     reps = 3 if args.quick else 10
     env_steps = 100 if args.quick else 500
     rows: list[tuple[str, str]] = []
@@ -256,10 +261,10 @@ def main() -> None:
 
         for method in ("patchail", "patchail-w", "shared-enc", "indep-enc"):
             size = make_config("cpu", method=method).image_size
-            put(f"{method} update ms, cpu preset ({size}px, batch 128, disc batch 64, bf16)",
-                patchail_update_ms("cpu", 128, "bf16", reps, method=method))
-        put("patchail update ms, cpu preset, pose discriminator (--no-pair --disc-frames 1)",
-            patchail_update_ms("cpu", 128, "bf16", reps, disc_pair=False, disc_frames=1))
+            put(f"{method} update ms, cpu preset ({size}px, batch 128, disc batch 64, {auto})",
+                patchail_update_ms("cpu", 128, auto, reps, method=method))
+        put(f"patchail update ms, cpu preset, pair discriminator of whole stacks (--pair), {auto}",
+            patchail_update_ms("cpu", 128, auto, reps, disc_pair=True, disc_frames=0))
         plain, fused = disc_forward_ms(False, reps), disc_forward_ms(True, reps)
         put("patch discriminator forward ms, 384 pairs at 64px, bf16, float pixels (unfused scaling)", plain)
         put("patch discriminator forward ms, same, uint8 pixels (fused into the first convolution)", fused)
@@ -279,8 +284,8 @@ def main() -> None:
             upd[bs, precision] = update_ms("paper", bs, precision, reps)
             put(f"DrQ-v2 update ms, paper nets, batch {bs}, {precision}", upd[bs, precision])
         put(f"bf16 / fp32 update time, batch {bs}", upd[bs, "bf16"] / upd[bs, "fp32"], "{:.2f}x")
-    cpu_upd = update_ms("cpu", 128, "bf16", reps)
-    put("DrQ-v2 update ms, cpu preset (64px, batch 128, hidden 256, bf16)", cpu_upd)
+    cpu_upd = update_ms("cpu", 128, auto, reps)
+    put(f"DrQ-v2 update ms, cpu preset (64px, batch 128, hidden 256, {auto})", cpu_upd)
 
     buf = filled_replay(5_000 if args.quick else 20_000)
     sample = 1000 * timeit(lambda: buf.sample(256), reps * 3)
@@ -302,7 +307,8 @@ def rows_out(rows, args, results=None) -> None:
     from patchail.hardware import cpu_info
 
     print(f"\nMachine: {cpu_info().describe()}, {os.cpu_count()} cores, torch {torch.__version__}, "
-          f"{torch.get_num_threads()} threads, python {platform.python_version()}\n")
+          f"{torch.get_num_threads()} threads, python {platform.python_version()}; freed memory kept (as in "
+          f"training runs)\n")
     print("| measure | value |\n|---|---|")
     for name, value in rows:
         print(f"| {name} | {value} |")
