@@ -239,8 +239,10 @@ def current_preset() -> None:
     left.set_xlim(0, 102_000)
     left.set_title("DrQ-v2 on the true reward")
     band_legend(left, loc="upper left", fontsize=9)
-    for seed, colour in ((0, "tab:purple"), (1, "tab:blue"), (2, "tab:cyan")):
-        name = f"patchail_cpu_cartpole_swingup_56px_strides2211_seed{seed}_eval.csv"
+    runs = ((0, "tab:purple", "56px_strides2211_seed0"), (1, "tab:blue", "quickstart_seed1"),
+            (2, "tab:cyan", "sweep_seed2"), (3, "tab:green", "sweep_seed3"))
+    for seed, colour, run in runs:
+        name = f"patchail_cpu_cartpole_swingup_{run}_eval.csv"
         if (RESULTS / name).exists():
             ev = read(name)
             curve(right, ev["frame"], ev, f"PatchAIL, seed {seed}", colour)
