@@ -201,7 +201,8 @@ def main() -> None:
     args = parser.parse_args()
     from patchail.hardware import keep_freed_memory, resolve_precision
 
-    keep_freed_memory()  # as every training run does (config key keep_freed_memory, on by default)
+    # as every training run does (config key keep_freed_memory, on by default); glibc only
+    args.kept_memory = keep_freed_memory()
     # the cpu-preset rows run in the precision a run picks on this machine (precision: auto)
     auto = resolve_precision("auto", "cpu")
     reps = 3 if args.quick else 10
@@ -307,8 +308,8 @@ def rows_out(rows, args, results=None) -> None:
     from patchail.hardware import cpu_info
 
     print(f"\nMachine: {cpu_info().describe()}, {os.cpu_count()} cores, torch {torch.__version__}, "
-          f"{torch.get_num_threads()} threads, python {platform.python_version()}; freed memory kept (as in "
-          f"training runs)\n")
+          f"{torch.get_num_threads()} threads, python {platform.python_version()}; "
+          f"{'freed memory kept (as in training runs)' if args.kept_memory else 'C library default allocator'}\n")
     print("| measure | value |\n|---|---|")
     for name, value in rows:
         print(f"| {name} | {value} |")
