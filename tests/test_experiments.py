@@ -170,6 +170,43 @@ def test_report_marks_partial_results(finished_sweep, tmp_path):
     assert "[838 ± 14]" in md
 
 
+def _archive_runs():
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "archive_runs.py"
+    spec = importlib.util.spec_from_file_location("archive_runs", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_archived_runs_report_alike_and_a_sweep_skips_them(finished_sweep, demos_dir, tmp_path):
+    archive_runs = _archive_runs()
+    src = tmp_path / "src"
+    shutil.copytree(finished_sweep / "cartpole_swingup", src / "cartpole_swingup")
+    unfinished = src / "cartpole_swingup" / "rl+eval_every_frames=200,exploration_steps=50" / "seed2"
+    (unfinished / "status.json").write_text(json.dumps({"state": "failed"}))
+    copied = archive_runs.copy_runs(src, tmp_path / "archive")
+    assert len(copied) == 3 and unfinished.relative_to(src).as_posix() not in copied
+    kept = tmp_path / "archive" / copied[0]
+    assert sorted(p.name for p in kept.iterdir()) == ["config.json", "eval.csv", "status.json", "train.csv"]
+    assert archive_runs.copy_runs(src, tmp_path / "archive") == []  # already kept
+    # the archive reports as the finished runs of the sweep do
+    (src / unfinished.relative_to(src)).joinpath("config.json").unlink()
+    ours = write_report(tmp_path / "archive", out=tmp_path / "a", at=[200, 400])
+    theirs = write_report(src, out=tmp_path / "b", at=[200, 400])
+    assert ours["runs"] == theirs["runs"] == 3
+    assert (tmp_path / "a" / "table.csv").read_text() == (tmp_path / "b" / "table.csv").read_text()
+    # copied back into a sweep directory, finished runs are skipped by the sweep
+    resumed = tmp_path / "resumed"
+    archive_runs.copy_runs(tmp_path / "archive", resumed)
+    cmd = sweep_cmd(resumed, demos_dir)
+    cmd[cmd.index("rl,patchail")] = "patchail"
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "2 finished or running, 0 to run" in proc.stdout
+
+
 def test_a_failing_run_is_reported_and_the_others_finish(tmp_path, demos_dir):
     bad = tmp_path / "demos"
     bad.mkdir()

@@ -239,10 +239,11 @@ def current_preset() -> None:
     left.set_xlim(0, 102_000)
     left.set_title("DrQ-v2 on the true reward")
     band_legend(left, loc="upper left", fontsize=9)
-    runs = ((0, "tab:purple", "56px_strides2211_seed0"), (1, "tab:blue", "quickstart_seed1"),
-            (2, "tab:cyan", "sweep_seed2"), (3, "tab:green", "sweep_seed3"))
-    for seed, colour, run in runs:
-        name = f"patchail_cpu_cartpole_swingup_{run}_eval.csv"
+    sweep = "comparison/methods/cartpole_swingup/patchail"  # the 3-seed comparison's PatchAIL runs
+    runs = ((0, "tab:purple", "patchail_cpu_cartpole_swingup_56px_strides2211_seed0_eval.csv"),
+            *((seed, colour, f"{sweep}/seed{seed}/eval.csv")
+              for seed, colour in ((1, "tab:blue"), (2, "tab:cyan"), (3, "tab:green"))))
+    for seed, colour, name in runs:
         if (RESULTS / name).exists():
             ev = read(name)
             curve(right, ev["frame"], ev, f"PatchAIL, seed {seed}", colour)
