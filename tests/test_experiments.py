@@ -150,6 +150,9 @@ def test_report_numbers_match_the_csvs(finished_sweep, tmp_path):
             assert (tmp_path / f"curves_{task}.{ext}").stat().st_size > 5000
     md = (tmp_path / "table.md").read_text()
     assert "### 400 frames" in md and md.count("**") >= 4  # a bold best per row
+    # the paper's rows at its own budgets follow; rl is not in the paper, its cell stays empty
+    paper = md[md.index("### The paper at 500,000 frames"):]
+    assert "| cartpole_swingup | 838 ± 14 |  |" in paper and "| cartpole_swingup | 854 ± 2 |  |" in paper
     assert "4 finished" in (tmp_path / "runs.md").read_text()
 
 

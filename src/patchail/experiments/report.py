@@ -18,7 +18,7 @@ import numpy as np
 
 from patchail.config import RL
 from patchail.errors import PatchailError
-from patchail.experiments.paper_table import SOURCE, paper_value
+from patchail.experiments.paper_table import PAPER, SOURCE, paper_value
 from patchail.experiments.sweep import run_status
 from patchail.io import atomic_write_bytes, read_csv
 
@@ -128,8 +128,8 @@ def table_rows(groups: dict[tuple[str, str], Group], at: list[int]) -> list[dict
             values = g.at(frames)
             mean, std = _mean_std(values) if values else (math.nan, math.nan)
             paper = paper_value(task, g.method, frames)  # the method at the paper's settings
-            rows.append({"task": task, "method": label, "frames": frames, "mean": mean, "std": std,
-                         "seeds": len(values), "seeds_total": len(g.runs),
+            rows.append({"task": task, "method": label, "base_method": g.method, "frames": frames,
+                         "mean": mean, "std": std, "seeds": len(values), "seeds_total": len(g.runs),
                          "paper_mean": paper[0] if paper else math.nan,
                          "paper_std": paper[1] if paper else math.nan,
                          "paper_source": SOURCE if paper else ""})
@@ -165,7 +165,26 @@ def markdown_table(rows: list[dict], at: list[int]) -> str:
                 parts.append(text)
             lines.append(f"| {task} | " + " | ".join(parts) + " |")
         lines.append("")
+    lines += paper_rows(rows, labels, tasks, at)
     return "\n".join(lines)
+
+
+def paper_rows(rows: list[dict], labels: list[str], tasks: list[str], at: list[int]) -> list[str]:
+    """The paper's rows at its own frame counts (500K and 1M), for the frame counts not asked for,
+    so a table at a smaller budget still has the paper's numbers beside it."""
+    method_of = {r["method"]: r["base_method"] for r in rows}
+    lines = []
+    for frames in sorted({f for (_, _, f) in PAPER} - set(at)):
+        cells = {(t, m): paper_value(t, method_of[m], frames) for t in tasks for m in labels}
+        if not any(cells.values()):
+            continue
+        lines += [f"### The paper at {frames:,} frames ({SOURCE}; a variant gets its method's value)", "",
+                  "| task | " + " | ".join(labels) + " |", "|---|" + "---|" * len(labels)]
+        for task in tasks:
+            parts = [f"{c[0]:.0f} ± {c[1]:.0f}" if (c := cells[task, m]) else "" for m in labels]
+            lines.append(f"| {task} | " + " | ".join(parts) + " |")
+        lines.append("")
+    return lines
 
 
 def csv_table(rows: list[dict]) -> str:
