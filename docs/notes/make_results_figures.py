@@ -226,7 +226,7 @@ def freeway() -> None:
 
 
 def current_preset() -> None:
-    """The current cpu preset on the 2.0 GHz Xeon without AMX (fp32): DrQ-v2 and PatchAIL."""
+    """The current cpu preset without AMX (fp32): DrQ-v2 and PatchAIL, on the 2.0 GHz Xeon and the AMD EPYC."""
     fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4.2))
     for seed, colour in ((0, "tab:blue"), (1, "tab:orange")):
         name = f"drqv2_cpu_cartpole_swingup_encstrides2211_seed{seed}_eval.csv"
@@ -253,7 +253,8 @@ def current_preset() -> None:
     right.set_xlim(0, 204_000)
     right.set_title("PatchAIL from 10 demos (no reward)")
     band_legend(right, loc="upper left", fontsize=9)
-    fig.suptitle("cartpole_swingup, cpu preset, 2.0 GHz Xeon without AMX (fp32, 2 cores)")
+    fig.suptitle("cartpole_swingup, cpu preset without AMX (fp32, 2 cores): DrQ-v2 and PatchAIL seeds 0-1 on a "
+                 "2.0 GHz Xeon,\nPatchAIL seeds 2-3 on an AMD EPYC (one thread each, two runs at once)", fontsize=10, y=1.04)
     save(fig, "results_cpu_preset_no_amx.png")
 
 
