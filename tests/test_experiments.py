@@ -210,6 +210,21 @@ def test_archived_runs_report_alike_and_a_sweep_skips_them(finished_sweep, demos
     assert "2 finished or running, 0 to run" in proc.stdout
 
 
+def test_a_run_finished_by_another_sweep_meanwhile_is_left_alone(tmp_path):
+    from patchail.experiments.sweep import SweepResult, _report, execute
+
+    (spec,) = plan_sweep(["cartpole_swingup"], ["rl"], [1], preset="smoke")
+    run = tmp_path / spec.name
+    run.mkdir(parents=True)
+    (run / "status.json").write_text(json.dumps({"state": "finished", "wall_s": 12.0}))
+    res = execute(spec, tmp_path, threads=1)  # planned as new, finished by the time its slot came
+    assert res["state"] == "skipped" and not (run / "log.txt").exists()
+    assert json.loads((run / "status.json").read_text()) == {"state": "finished", "wall_s": 12.0}
+    outcome, lines = SweepResult(), []
+    _report(res, outcome, lines.append)
+    assert outcome.skipped == [spec.name] and outcome.failed == [] and "skip" in lines[0]
+
+
 def test_a_failing_run_is_reported_and_the_others_finish(tmp_path, demos_dir):
     bad = tmp_path / "demos"
     bad.mkdir()

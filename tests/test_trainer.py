@@ -13,7 +13,7 @@ import pytest
 import torch
 
 from patchail.config import make_config
-from patchail.training import Trainer, load_checkpoint
+from patchail.training import RunDirError, Trainer, load_checkpoint
 
 PATCHAIL = [sys.executable, "-m", "patchail.cli"]
 
@@ -135,6 +135,20 @@ def test_corrupt_checkpoint_is_reported(tmp_path, cli_here):
     code, _, err = cli_here("rl", "--task", "cartpole_swingup", "--preset", "smoke", "--out", out, "--no-progress",
                             "--frames", "1000")
     assert code == 2 and "not a loadable checkpoint" in err and len(err.strip().splitlines()) == 1
+
+
+def test_a_run_directory_trains_in_one_process_at_a_time(tmp_path, cli_here):
+    out = tmp_path / "busy"
+    first = Trainer(make_config("smoke", frames=1000), out, progress=False)
+    try:
+        with pytest.raises(RunDirError, match=rf"another process \(pid {os.getpid()}\) is training"):
+            Trainer(make_config("smoke", frames=1000), out, progress=False)
+        code, _, err = cli_here("rl", "--task", "cartpole_swingup", "--preset", "smoke", "--out", out,
+                                "--no-progress", "--frames", "1000")
+        assert code == 2 and "is training in this run directory" in err and len(err.strip().splitlines()) == 1
+    finally:
+        first.close()
+    Trainer(make_config("smoke", frames=1000), out, progress=False).close()  # free again once closed
 
 
 def test_checkpoint_holds_no_code(finished_run):

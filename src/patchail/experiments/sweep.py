@@ -192,8 +192,12 @@ def _write_status(run_dir: Path, **fields: Any) -> None:
 
 
 def execute(spec: RunSpec, results: Path, threads: int, gpu: str | None = None) -> dict[str, Any]:
-    """Run (or resume) one run to completion in a child process; returns its outcome."""
+    """Run (or resume) one run to completion in a child process; returns its outcome. A run that
+    another sweep finished or started since this one was planned is left alone (``skipped``)."""
     out = results / spec.name
+    if run_status(out) in ("finished", "running"):
+        return {"name": spec.name, "state": "skipped", "returncode": None, "log": str(out / "log.txt"),
+                "wall_s": 0.0}
     out.mkdir(parents=True, exist_ok=True)
     env = {**os.environ, "OMP_NUM_THREADS": str(threads), "OMP_WAIT_POLICY": "PASSIVE"}
     if gpu is not None:
@@ -331,6 +335,10 @@ def run_sweep(runs: list[RunSpec], results: str | Path, backend: str = "local", 
 
 
 def _report(res: dict[str, Any], outcome: SweepResult, log) -> None:
+    if res["state"] == "skipped":
+        log(f"skip {res['name']}: finished or started by another process meanwhile")
+        outcome.skipped.append(res["name"])
+        return
     outcome.done.append(res)
     if res["state"] == "finished":
         log(f"finished {res['name']} in {res['wall_s'] / 60:.1f} min")

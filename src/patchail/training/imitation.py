@@ -52,6 +52,7 @@ class ImitationTrainer(Trainer):
                                   frame_stack=cfg.frame_stack, fast_render=cfg.fast_render, seed=cfg.seed + 3)
         super().__init__(cfg, out, progress)
         if self.expert.frame_shape[0] * cfg.frame_stack != self.env.observation_space.shape[0]:
+            self.close()
             raise ImitationError(f"{path}: demo frames {self.expert.frame_shape} do not match the environment's "
                                  f"observations {self.env.observation_space.shape}")
 

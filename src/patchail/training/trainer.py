@@ -14,8 +14,10 @@ Running the same configuration with the same directory again resumes from the ch
 
 from __future__ import annotations
 
+import fcntl
 import json
 import math
+import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -89,6 +91,30 @@ def check_run_dir(cfg: Config, out: Path) -> None:
         check_compatible(cfg, old.to_dict(), f"--out {out}")
 
 
+LOCK_NAME = ".lock"
+
+
+def lock_run_dir(out: Path):
+    """Hold ``out/.lock`` for as long as the returned file is open. The kernel drops the lock when
+    the process ends, however it ends (SIGKILL included), so a killed run resumes at once; a second
+    process training into the same directory would interleave replay chunks and checkpoints."""
+    out.mkdir(parents=True, exist_ok=True)
+    fh = open(out / LOCK_NAME, "a+")
+    try:
+        fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        fh.seek(0)
+        holder = fh.read().strip() or "unknown"
+        fh.close()
+        raise RunDirError(f"--out {out}: another process (pid {holder}) is training in this run directory; "
+                          "wait for it to end or stop it first") from None
+    fh.seek(0)
+    fh.truncate()
+    fh.write(f"{os.getpid()}\n")
+    fh.flush()
+    return fh
+
+
 def write_config(cfg: Config, out: Path) -> None:
     atomic_write_json(out / "config.json", cfg.to_dict(), sort_keys=True)
 
@@ -123,10 +149,19 @@ class Trainer:
         self.out = Path(out)
         self.progress = progress
         check_run_dir(self.cfg, self.out)
-        cfg = self.cfg
-        if cfg.device.startswith("cuda") and not torch.cuda.is_available():
+        if self.cfg.device.startswith("cuda") and not torch.cuda.is_available():
             raise ConfigError("config key 'device' is cuda but torch sees no CUDA device "
                               f"(torch {torch.__version__}); use --device cpu or a CUDA build of torch")
+        self._lock = lock_run_dir(self.out)
+        try:
+            self._build()
+        except BaseException:
+            self._lock.close()
+            raise
+
+    def _build(self) -> None:
+        """Everything the run is made of: environments, agent, replay, logs (under the lock)."""
+        cfg = self.cfg
         torch.set_num_threads(cfg.num_threads)
         if cfg.keep_freed_memory:
             keep_freed_memory()
@@ -419,6 +454,7 @@ class Trainer:
         self.eval_env.close()
         if self._tb is not None:
             self._tb.close()
+        self._lock.close()  # the run directory is free for another process
 
 
 @dataclass
