@@ -84,7 +84,10 @@ def test_method_config_defaults_layer_from_general_to_specific():
     assert (cpu_b.update_every_steps, cpu_b.frames, cpu_b.disc_pair, cpu_b.disc_frames) == (2, 200_000, False, 1)
     assert (cpu_b.sim_lambda, cpu_b.reward_scale) == (0.5, 0.5)
     cpu_bc = make_config("cpu", method="bc")
-    assert (cpu_bc.update_every_steps, cpu_bc.frames, cpu_bc.disc_pair) == (2, 100_000, True)
+    assert (cpu_bc.update_every_steps, cpu_bc.frames, cpu_bc.disc_pair) == (2, 200_000, True)
+    # every imitation method shares the cpu budget; ROT keeps DrQ-v2's exploration schedule
+    cpu_rot = make_config("cpu", method="rot")
+    assert (cpu_rot.frames, cpu_rot.std_schedule, cpu_rot.exploration_steps) == (200_000, "linear(1.0,0.1,5000)", 0)
     assert make_config("paper", method="shared-enc").frames == 1_000_000  # only the cpu preset changes it
 
 

@@ -81,9 +81,11 @@ class ImitationAgent:
     #: Config values the method brings, from the paper's table (an explicit value wins).
     defaults: ClassVar[dict] = {}
     #: Config changes per preset for the DMC tasks (docs/presets.md says why each exists).
-    #: cpu: 56 px for every imitation method, so that they compare at one size; an imitation update
-    #: (discriminator step, relabelling, learner) costs about 0.85x the one at 64 px (benchmarks/preset_cost.py)
-    preset_defaults: ClassVar[dict[str, dict]] = {"cpu": {"image_size": 56}}
+    #: cpu: 56 px and 200K frames for every imitation method, so that they compare at one size and
+    #: one budget (twice DrQ-v2's: the imitation reward pays little before the pole is up); an
+    #: imitation update (discriminator step, relabelling, learner) costs about 0.85x the one at
+    #: 64 px (benchmarks/preset_cost.py)
+    preset_defaults: ClassVar[dict[str, dict]] = {"cpu": {"image_size": 56, "frames": 200_000}}
     #: Config changes per preset for the Atari games (they replace :attr:`preset_defaults` there).
     atari_preset_defaults: ClassVar[dict[str, dict]] = {}
 

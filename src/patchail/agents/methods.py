@@ -27,13 +27,11 @@ _CPU_UPDATE_EVERY = {"cpu": {"update_every_steps": 2}}
 
 
 class AdversarialImitation(ImitationAgent):
-    """The discriminator-based methods (every method but BC). On the cpu preset the imitation
-    reward pays little before the pole is up, so they get twice the frames of DrQ-v2 (25 000
-    agent steps = 200 000 frames at repeat 8), and their exploration noise decays over the first
-    half of them, leaving the second half to learn the balance at low noise (docs/results.md)."""
+    """The discriminator-based methods (every method but BC and ROT). On the cpu preset their
+    exploration noise decays over the first half of the 200 000 frames (12 500 of 25 000 agent
+    steps at repeat 8), leaving the second half to learn the balance at low noise (docs/results.md)."""
 
-    preset_defaults = {"cpu": {**_CPU_UPDATE_EVERY["cpu"], "frames": 200_000,
-                               "std_schedule": "linear(1.0,0.1,12500)"}}
+    preset_defaults = {"cpu": {**_CPU_UPDATE_EVERY["cpu"], "std_schedule": "linear(1.0,0.1,12500)"}}
 
 
 # ---------------------------------------------------------------------- patch methods
