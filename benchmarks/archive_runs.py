@@ -32,8 +32,9 @@ def copy_runs(src: Path, dst: Path) -> list[str]:
     copied = []
     for run in finished_runs(src):
         target = dst / run.relative_to(src)
-        if (target / "status.json").is_file() and run_status(target) == "finished":
-            continue  # already kept
+        if all((target / n).is_file() and (target / n).read_bytes() == (run / n).read_bytes()
+               for n in ("status.json", "eval.csv")):
+            continue  # already kept; a run trained further since (a raised --frames) is copied again
         target.mkdir(parents=True, exist_ok=True)
         # status.json last: a copy cut short is not taken for a finished run
         for name in sorted(FILES, key=lambda n: n == "status.json"):

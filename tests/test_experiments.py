@@ -194,6 +194,13 @@ def test_archived_runs_report_alike_and_a_sweep_skips_them(finished_sweep, demos
     kept = tmp_path / "archive" / copied[0]
     assert sorted(p.name for p in kept.iterdir()) == ["config.json", "eval.csv", "status.json", "train.csv"]
     assert archive_runs.copy_runs(src, tmp_path / "archive") == []  # already kept
+    trained_on = src / copied[0]
+    with open(trained_on / "eval.csv", "a") as fh:  # trained further, e.g. with a raised --frames
+        fh.write("600,300,1.0,0.0,1\n")
+    assert archive_runs.copy_runs(src, tmp_path / "archive") == [copied[0]]
+    assert (kept / "eval.csv").read_text().endswith("600,300,1.0,0.0,1\n")
+    (trained_on / "eval.csv").write_text("\n".join((trained_on / "eval.csv").read_text().splitlines()[:-1]) + "\n")
+    archive_runs.copy_runs(src, tmp_path / "archive")
     # the archive reports as the finished runs of the sweep do
     (src / unfinished.relative_to(src)).joinpath("config.json").unlink()
     ours = write_report(tmp_path / "archive", out=tmp_path / "a", at=[200, 400])
