@@ -5,7 +5,10 @@
 #   1. the 3-seed comparison of the imitation methods, then the pair-discriminator ablation;
 #   2. the BC-augmented comparison from 1 demo: ROT against PatchAIL + annealed BC, 2 seeds.
 # Results go to ${OUT:-runs/comparison}/{methods,pair,bc-augmented}; `patchail report DIR` makes
-# the tables and curves.
+# the tables and curves. docs/results.md's tables are built from the finished runs kept in
+# docs/results/comparison/: `python benchmarks/archive_runs.py runs/comparison/methods
+# docs/results/comparison/methods` adds new ones, and copying the other way before a rerun makes
+# the sweeps skip the runs already kept.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-runs/comparison}
