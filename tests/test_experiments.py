@@ -153,7 +153,17 @@ def test_report_numbers_match_the_csvs(finished_sweep, tmp_path):
     # the paper's rows at its own budgets follow; rl is not in the paper, its cell stays empty
     paper = md[md.index("### The paper at 500,000 frames"):]
     assert "| cartpole_swingup | 838 ± 14 |  |" in paper and "| cartpole_swingup | 854 ± 2 |  |" in paper
-    assert "4 finished" in (tmp_path / "runs.md").read_text()
+    runs_md = (tmp_path / "runs.md").read_text()
+    assert "4 finished" in runs_md
+    assert "| wall min | frames/s | 200 | 400 | best | last eval |" in runs_md
+    # each run's row: its evals at the --at frames, then its best (first frame reaching it), then its last
+    for method in ("rl", "patchail"):
+        name = f"{TASKS[0]}/{method}+eval_every_frames=200,exploration_steps=50/seed1"
+        ret = {int(r["frame"]): float(r["return"]) for r in read(finished_sweep / name / "eval.csv")}
+        best = min(ret, key=lambda f: (-ret[f], f))
+        row = next(line for line in runs_md.splitlines() if line.startswith(f"| {name} |"))
+        cells = [c.strip() for c in row.strip("|").split("|")]
+        assert cells[6:] == [f"{ret[200]:.1f}", f"{ret[400]:.1f}", f"{ret[best]:.1f} ({best})", f"{ret[400]:.1f}"]
 
 
 def test_report_marks_partial_results(finished_sweep, tmp_path):

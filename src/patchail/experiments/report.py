@@ -246,18 +246,33 @@ def plot_task(task: str, groups: list[Group], series: str = "evals") -> tuple[by
 
 
 # ---------------------------------------------------------------------- summary
-def runs_summary(runs: list[Run]) -> str:
+def runs_summary(runs: list[Run], at: list[int] | None = None) -> str:
+    """One row per run: state, frames, wall time, frames/s, its eval return at each ``at`` frame
+    (``–`` where it has no eval row there), its best eval with the frame, and its last eval."""
+    at = list(at or [])
     counts: dict[str, int] = {}
     for r in runs:
         counts[r.state] = counts.get(r.state, 0) + 1
+    head = ["run", "state", "frames", "target", "wall min", "frames/s", *(_frames_label(f) for f in at),
+            "best", "last eval"]
     lines = ["Runs: " + ", ".join(f"{v} {k}" for k, v in sorted(counts.items())), "",
-             "| run | state | frames | target | wall min | frames/s | last eval |", "|---|---|---|---|---|---|---|"]
+             "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in sorted(runs, key=lambda r: str(r.path)):
         fps = r.frame / r.elapsed_s if r.elapsed_s and r.elapsed_s == r.elapsed_s and r.elapsed_s > 0 else math.nan
-        last = r.evals[max(r.evals)] if r.evals else math.nan
-        lines.append(f"| {r.task}/{r.label}/seed{r.seed} | {r.state} | {r.frame} | {r.frames_target} | "
-                     f"{r.elapsed_s / 60:.1f} | {fps:.0f} | {last:.1f} |")
+        last = f"{r.evals[max(r.evals)]:.1f}" if r.evals else "–"
+        # the earliest frame wins a tie, so "best (frame)" says when the run first got there
+        best_frame = max(sorted(r.evals), key=lambda f: r.evals[f]) if r.evals else None
+        best = f"{r.evals[best_frame]:.1f} ({_frames_label(best_frame)})" if r.evals else "–"
+        cells = [f"{r.task}/{r.label}/seed{r.seed}", r.state, str(r.frame), str(r.frames_target),
+                 f"{r.elapsed_s / 60:.1f}", f"{fps:.0f}", *(f"{r.evals[f]:.1f}" if f in r.evals else "–" for f in at),
+                 best, last]
+        lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
+
+
+def _frames_label(frame: int) -> str:
+    """``150000`` -> ``150K``; frames that are not whole thousands stay as they are."""
+    return f"{frame // 1000}K" if frame and frame % 1000 == 0 else str(frame)
 
 
 def write_report(results: str | Path, out: str | Path | None = None, at: list[int] | None = None) -> dict:
@@ -291,5 +306,5 @@ def write_report(results: str | Path, out: str | Path | None = None, at: list[in
     rows = table_rows(groups, at)
     put("table.md", markdown_table(rows, at).encode())
     put("table.csv", csv_table(rows).encode())
-    put("runs.md", runs_summary(runs).encode())
+    put("runs.md", runs_summary(runs, at).encode())
     return {"out": str(out), "files": written, "runs": len(runs), "rows": rows}
