@@ -310,6 +310,7 @@ def test_report_draws_similarity_curves_and_the_expert_line(tmp_path):
     curves = task_figure("cartpole_swingup", groups)
     dashed = [ln for ln in curves.axes[0].lines if ln.get_linestyle() == "--"]
     assert len(dashed) == 1 and dashed[0].get_ydata()[0] == 859  # the paper's expert return
+    assert "patchail (1 seed)" in [ln.get_label() for ln in curves.axes[0].lines]
     only_patchail = tmp_path / "p"
     _fake_run(only_patchail, "patchail", 1, [1.0] * 4)
     assert not any(f.startswith("similarity") for f in write_report(only_patchail)["files"])

@@ -224,7 +224,8 @@ def task_figure(task: str, groups: list[Group], series: str = "evals"):
         if len(x) == 0:
             continue
         color = f"C{i % 10}"
-        ax.plot(x, mean, color=color, label=f"{g.label} ({len(g.runs)} seeds)")
+        n = len(g.runs)
+        ax.plot(x, mean, color=color, label=f"{g.label} ({n} seed{'' if n == 1 else 's'})")
         ax.fill_between(x, mean - std, mean + std, color=color, alpha=0.2, linewidth=0)
     if series == "evals" and task in EXPERT:
         ax.axhline(EXPERT[task][0], color="black", linestyle="--", linewidth=1, label="expert (paper)")
