@@ -179,6 +179,10 @@ def test_report_marks_partial_results(finished_sweep, tmp_path):
     assert cells["rl", 500_000]["seeds"] == 0 and np.isnan(cells["rl", 500_000]["mean"])
     md = (tmp_path / "rep" / "table.md").read_text()
     assert "(n=1/2)" in md and "—" in md
+    one = cells["rl", 400]
+    # a single seed's value stands alone: no "± 0.0" that would read as a spread of zero
+    plain = md.replace("**", "")  # the bold of the row's best aside
+    assert f"{one['mean']:.1f} (n=1/2)" in plain and f"{one['mean']:.1f} ± 0.0" not in plain
     # the paper's value sits beside our cell where the paper has one
     assert "[838 ± 14]" in md
 

@@ -142,7 +142,7 @@ def markdown_table(rows: list[dict], at: list[int]) -> str:
     cell = {(r["task"], r["method"], r["frames"]): r for r in rows}
     lines = [f"Eval return, mean ± std over seeds (ours); in brackets the paper's value for the method at its "
              f"default settings ({SOURCE}). Best of ours per row in bold; `n=k/K`: only k of K seeds reached "
-             "that frame; `—`: none did.", ""]
+             "that frame, and a single value has no ± std; `—`: none did.", ""]
     for frames in at:
         lines += [f"### {frames:,} frames", "", "| task | " + " | ".join(labels) + " |",
                   "|---|" + "---|" * len(labels)]
@@ -155,11 +155,18 @@ def markdown_table(rows: list[dict], at: list[int]) -> str:
                 if c is None:
                     parts.append("")
                     continue
-                text = "—" if not c["seeds"] else f"{c['mean']:.1f} ± {c['std']:.1f}"
+                if not c["seeds"]:
+                    text = "—"
+                elif c["seeds"] == 1:  # one value has no spread; a "± 0.0" would read as one
+                    text = f"{c['mean']:.1f}"
+                else:
+                    text = f"{c['mean']:.1f} ± {c['std']:.1f}"
                 if c["seeds"] and c["mean"] == best:
                     text = f"**{text}**"
                 if c["seeds"] and c["seeds"] < c["seeds_total"]:
                     text += f" (n={c['seeds']}/{c['seeds_total']})"
+                elif c["seeds_total"] == 1:
+                    text += " (1 seed)"
                 if not math.isnan(c["paper_mean"]):
                     text += f" [{c['paper_mean']:.0f} ± {c['paper_std']:.0f}]"
                 parts.append(text)
