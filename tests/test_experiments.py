@@ -2,6 +2,7 @@
 
 import csv
 import json
+import math
 import os
 import shutil
 import signal
@@ -185,6 +186,22 @@ def test_report_marks_partial_results(finished_sweep, tmp_path):
     assert f"{one['mean']:.1f} (n=1/2)" in plain and f"{one['mean']:.1f} ± 0.0" not in plain
     # the paper's value sits beside our cell where the paper has one
     assert "[838 ± 14]" in md
+
+
+def test_table_cells_of_one_seed_have_no_spread():
+    from patchail.experiments.report import markdown_table
+
+    def row(method, frames, values, total):
+        mean = float(np.mean(values)) if values else math.nan
+        std = float(np.std(values)) if values else math.nan
+        return {"task": "cartpole_swingup", "method": method, "base_method": method, "frames": frames,
+                "mean": mean, "std": std, "seeds": len(values), "seeds_total": total,
+                "paper_mean": math.nan, "paper_std": math.nan, "paper_source": ""}
+
+    rows = [row("patchail", 200, [300.0, 500.0], 2), row("bc", 200, [150.0], 1), row("rl", 200, [], 1)]
+    line = next(ln for ln in markdown_table(rows, [200]).splitlines() if ln.startswith("| cartpole_swingup"))
+    # columns sorted by label: bc, patchail, rl
+    assert [c.strip() for c in line.strip("|").split("|")][1:] == ["150.0 (1 seed)", "**400.0 ± 100.0**", "—"]
 
 
 def _archive_runs():

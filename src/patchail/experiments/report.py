@@ -165,7 +165,7 @@ def markdown_table(rows: list[dict], at: list[int]) -> str:
                     text = f"**{text}**"
                 if c["seeds"] and c["seeds"] < c["seeds_total"]:
                     text += f" (n={c['seeds']}/{c['seeds_total']})"
-                elif c["seeds_total"] == 1:
+                elif c["seeds"] and c["seeds_total"] == 1:
                     text += " (1 seed)"
                 if not math.isnan(c["paper_mean"]):
                     text += f" [{c['paper_mean']:.0f} ± {c['paper_std']:.0f}]"
