@@ -2,7 +2,6 @@
 
 import csv
 import json
-import math
 import os
 import shutil
 import signal
@@ -188,22 +187,6 @@ def test_report_marks_partial_results(finished_sweep, tmp_path):
     assert "[838 ± 14]" in md
 
 
-def test_table_cells_of_one_seed_have_no_spread():
-    from patchail.experiments.report import markdown_table
-
-    def row(method, frames, values, total):
-        mean = float(np.mean(values)) if values else math.nan
-        std = float(np.std(values)) if values else math.nan
-        return {"task": "cartpole_swingup", "method": method, "base_method": method, "frames": frames,
-                "mean": mean, "std": std, "seeds": len(values), "seeds_total": total,
-                "paper_mean": math.nan, "paper_std": math.nan, "paper_source": ""}
-
-    rows = [row("patchail", 200, [300.0, 500.0], 2), row("bc", 200, [150.0], 1), row("rl", 200, [], 1)]
-    line = next(ln for ln in markdown_table(rows, [200]).splitlines() if ln.startswith("| cartpole_swingup"))
-    # columns sorted by label: bc, patchail, rl
-    assert [c.strip() for c in line.strip("|").split("|")][1:] == ["150.0 (1 seed)", "**400.0 ± 100.0**", "—"]
-
-
 def _archive_runs():
     import importlib.util
 
@@ -313,6 +296,18 @@ def _fake_run(root, method, seed, sims, task="cartpole_swingup"):
     write_csv(run / "train.csv", ["frame", "elapsed_s", "similarity"],
               [{"frame": f, "elapsed_s": f / 100, "similarity": s} for f, s in zip((500, 1000, 1500, 2000), sims)])
     return run
+
+
+def test_table_cells_of_one_seed_have_no_spread(tmp_path):
+    from patchail.experiments.report import collect_runs, group_runs, markdown_table, table_rows
+
+    for method, seed in (("patchail", 1), ("patchail", 2), ("bc", 1)):
+        _fake_run(tmp_path, method, seed, [1.0] * 4)  # eval return 10 * frame / 1000 + seed
+    md = markdown_table(table_rows(group_runs(collect_runs(tmp_path)), [2000, 3000]), [2000, 3000])
+    rows = [ln for ln in md.splitlines() if ln.startswith("| cartpole_swingup")]
+    cells = [[c.strip() for c in ln.strip("|").split("|")][1:] for ln in rows]  # columns: bc, patchail
+    assert cells[0] == ["21.0 (1 seed)", "**21.5 ± 0.5**"]  # one value has no spread
+    assert cells[1] == ["—", "—"]  # no seed reached 3000 frames, whatever the sweep's size
 
 
 def test_report_draws_similarity_curves_and_the_expert_line(tmp_path):

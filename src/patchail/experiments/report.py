@@ -166,7 +166,7 @@ def markdown_table(rows: list[dict], at: list[int]) -> str:
                 if c["seeds"] and c["seeds"] < c["seeds_total"]:
                     text += f" (n={c['seeds']}/{c['seeds_total']})"
                 elif c["seeds"] and c["seeds_total"] == 1:
-                    text += " (1 seed)"
+                    text += f" ({_seeds_label(1)})"
                 if not math.isnan(c["paper_mean"]):
                     text += f" [{c['paper_mean']:.0f} ± {c['paper_std']:.0f}]"
                 parts.append(text)
@@ -231,8 +231,7 @@ def task_figure(task: str, groups: list[Group], series: str = "evals"):
         if len(x) == 0:
             continue
         color = f"C{i % 10}"
-        n = len(g.runs)
-        ax.plot(x, mean, color=color, label=f"{g.label} ({n} seed{'' if n == 1 else 's'})")
+        ax.plot(x, mean, color=color, label=f"{g.label} ({_seeds_label(len(g.runs))})")
         ax.fill_between(x, mean - std, mean + std, color=color, alpha=0.2, linewidth=0)
     if series == "evals" and task in EXPERT:
         ax.axhline(EXPERT[task][0], color="black", linestyle="--", linewidth=1, label="expert (paper)")
@@ -276,6 +275,11 @@ def runs_summary(runs: list[Run], at: list[int] | None = None) -> str:
                  best, last]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
+
+
+def _seeds_label(n: int) -> str:
+    """``1`` -> ``1 seed``, ``3`` -> ``3 seeds``: the count a table cell or a legend names."""
+    return f"{n} seed{'' if n == 1 else 's'}"
 
 
 def _frames_label(frame: int) -> str:
