@@ -106,7 +106,7 @@ def test_patch_methods_use_the_atari_discriminator_on_pairs_of_four_frame_stacks
     assert agent.disc.geometry(84).grid == 19 and agent.disc.geometry(84).receptive_field == 34
     x = torch.randint(0, 256, (2, 8, 84, 84), dtype=torch.uint8)
     assert agent.disc(x).shape == (2, 19, 19)
-    assert cfg.reward_clip == 10.0 and (cfg.gp_form, cfg.gp_output) == ("two-sided", "sum")
+    assert cfg.reward_clip == 10.0 and (cfg.gp_form, cfg.gp_output, cfg.disc_init) == ("authors", "sum", "orthogonal")
     indep = make_agent((4, 84, 84), 3, make_config("smoke", method="indep-enc", task="freeway", device="cpu"))
     assert type(indep.disc.encoder).__name__ == "NatureEncoder"
 

@@ -203,6 +203,66 @@ def test_bc_weight_anneals_linearly_to_zero_and_bc_agent_learns():
     assert losses[-1] < 0.3 * losses[0]
 
 
+def test_paper_preset_takes_the_authors_penalty_initialisation_and_bc_schedule():
+    from patchail.agents import methods_where
+
+    for task in ("cartpole_swingup", "freeway"):
+        for m in methods_where(has_patches=True):
+            cfg = make_config("paper", method=m, task=task)
+            assert (cfg.gp_form, cfg.gp_output, cfg.disc_init) == ("authors", "sum", "orthogonal"), (m, task)
+        for m in methods_where(judges_features=True):
+            cfg = make_config("paper", method=m, task=task)
+            assert (cfg.gp_form, cfg.gp_input) == ("two-sided", "trunk"), (m, task)
+    cfg = make_config("paper", method="patchail", bc_weight=1.0)
+    assert (cfg.bc_actor_loss, cfg.bc_coef) == ("mixed-logprob", 0.03)
+    agent = make_agent(OBS, 1, cfg.replace(device="cpu", image_size=32, encoder_strides="2,1,1,1", disc_width=8,
+                                           hidden_dim=32, batch_size=16))
+    # linear(1.0, 0.01, 400000)
+    assert [agent.bc_weight(s) for s in (0, 200_000, 400_000, 10 ** 6)] == pytest.approx([1.0, 0.505, 0.01, 0.01])
+    convs = [m for m in agent.disc.net if isinstance(m, torch.nn.Conv2d)]
+    assert all((c.bias == 0).all() for c in convs)
+    # the cpu preset keeps the forms its results were measured with
+    cpu = make_config("cpu", method="patchail")
+    assert (cpu.gp_form, cpu.gp_output, cpu.disc_init, cpu.bc_actor_loss, cpu.bc_final_weight) == (
+        "one-sided", "mean", "default", "added-mse", 0.0)
+
+
+def test_penalty_forms_are_refused_where_they_do_not_apply():
+    with pytest.raises(ConfigError, match="'gp_form'"):
+        make_config("smoke", method="shared-enc", gp_form="authors")
+    with pytest.raises(ConfigError, match="'gp_input'"):
+        make_config("smoke", method="patchail", gp_input="trunk")
+    with pytest.raises(ConfigError, match="'bc_actor_loss'"):
+        make_config("smoke", method="patchail", task="freeway", bc_weight=1.0, bc_actor_loss="mixed-logprob")
+
+
+@pytest.mark.parametrize("method", ["shared-enc", "indep-enc"])
+def test_encoder_baseline_penalty_on_the_trunk_output(method):
+    agent, cfg = agent_for(method, gp_form="two-sided", gp_input="trunk")
+    x = pixels(6, 3, channels=18)
+    xe = agent.disc_input(x)
+    judge, fe, fa = agent.penalty_inputs(xe, agent.disc_input(pixels(6, 4, channels=18)))
+    assert fe.shape == (6, 2 * cfg.feature_dim) and not fe.requires_grad
+    torch.testing.assert_close(judge(fe), agent.disc(xe))  # the head on trunk features is the discriminator
+    metrics = agent.update_discriminator(x, pixels(6, 4, channels=18))
+    assert metrics["disc/penalty"].item() > 0 and torch.isfinite(metrics["disc/grad_norm"])
+
+
+def test_bc_actor_term_added_mse_by_hand():
+    from patchail.agents.learner import bc_actor_term
+
+    agent, cfg = agent_for("patchail")
+    with torch.no_grad():
+        for p in agent.learner.actor.policy.parameters():
+            p.zero_()  # mean action 0
+    obs = pixels(4, 0)
+    action = torch.tensor([[0.5], [-0.5], [0.2], [0.0]])
+    term, bc = bc_actor_term(agent.learner, obs, action, 0.4, "added-mse", 2.0, 0.1)
+    mse = (0.25 + 0.25 + 0.04 + 0.0) / 4
+    assert bc.item() == pytest.approx(mse) and term.loss.item() == pytest.approx(2.0 * 0.4 * mse)
+    assert term.q_weight == 1.0
+
+
 def test_update_returns_the_diagnostics():
     agent, cfg = agent_for("patchail-w", bc_weight=0.5)
     seq, w = fake_batch(16)

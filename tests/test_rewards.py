@@ -205,6 +205,82 @@ def test_the_paper_penalty_acts_on_a_fresh_patch_discriminator():
     assert pen_mean.item() == 0.0 and pen_sum.item() > 1.0
 
 
+def linear_patch_discriminator(w0: float, w1: float) -> PatchDiscriminator:
+    """A kernel-1 PatchDiscriminator on 2 channels whose LeakyReLUs never see a negative input, so
+    each patch logit is ``w0 * x0 + w1 * x1 + const`` of its pixel's unit-range values."""
+    disc = PatchDiscriminator(2, kernel_size=1, channels=(1, 1, 1))
+    with torch.no_grad():
+        convs = [m for m in disc.net if isinstance(m, torch.nn.Conv2d)]
+        convs[0].weight.copy_(torch.tensor([w0, w1]).view(1, 2, 1, 1))
+        for conv in convs[1:]:
+            conv.weight.fill_(1.0)
+        for conv in convs[:-1]:
+            conv.bias.fill_(100.0)  # > |w0| / 2 + |w1| / 2: every pre-activation stays positive
+        convs[-1].bias.zero_()
+    return disc
+
+
+def test_authors_penalty_by_hand_on_a_linear_patch_discriminator():
+    # z_p = (60 x0 + 120 x1) / 255 + const per pixel p of raw pixels x: the gradient of sum_{i,p} z_p
+    # w.r.t. the raw pixels is v = (60, 120) / 255 at every pixel of every sample, whatever alpha.
+    # (B, C, H, W) = (3, 2, 2, 2) in row-major memory is b0: 4 x v0, 4 x v1; b1: ...; viewed as 2
+    # rows of 12 values: row 0 holds 8 x v0 and 4 x v1, row 1 4 x v0 and 8 x v1. P = 2.
+    disc = linear_patch_discriminator(60.0, 120.0)
+    e = torch.randint(0, 256, (3, 2, 2, 2), dtype=torch.uint8, generator=torch.Generator().manual_seed(0))
+    a = torch.zeros(3, 2, 2, 2, dtype=torch.uint8)
+    v0, v1 = 60 / 255, 120 / 255
+    n0, n1 = math.sqrt(8 * v0 ** 2 + 4 * v1 ** 2), math.sqrt(4 * v0 ** 2 + 8 * v1 ** 2)
+    expected = 10.0 * ((n0 - 1) ** 2 + (n1 - 1) ** 2) / (3 * 2 * 2)
+    pen, norm = gradient_penalty(disc, e, a, coef=10.0, alpha=torch.tensor([0.2, 0.5, 0.9]), form="authors",
+                                 output="sum", return_norm=True)
+    assert pen.item() == pytest.approx(expected, abs=1e-6, rel=1e-6)
+    assert norm.item() == pytest.approx(math.sqrt(4 * v0 ** 2 + 4 * v1 ** 2), rel=1e-6)  # per sample, for logs
+    # per sample, in the unit-range input, the same network's two-sided penalty is another number
+    per_sample = gradient_penalty(disc, e, a, coef=10.0, form="two-sided", output="sum")
+    assert per_sample.item() == pytest.approx(10.0 * (255 * math.sqrt(4 * v0 ** 2 + 4 * v1 ** 2) - 1) ** 2, rel=1e-5)
+
+
+def test_authors_penalty_by_hand_on_interpolates():
+    # out(x) = sum_c x_c^2 per pixel: the gradient is 2 x_hat, x_hat = alpha x_E + (1 - alpha) x_pi
+    disc = lambda x: (x ** 2).sum(1)  # noqa: E731  (B, C, H, W) -> (B, H, W) patch logits, P = 2
+    e = torch.arange(16, dtype=torch.float32).view(2, 2, 2, 2) / 10
+    a = torch.full((2, 2, 2, 2), 0.3)
+    alpha = torch.tensor([0.5, 0.25])
+    x_hat = np.array([0.5 * e[0].numpy() + 0.5 * 0.3, 0.25 * e[1].numpy() + 0.75 * 0.3])  # (B, C, H, W)
+    rows = (2 * x_hat).reshape(2, 8)  # C = 2 rows of B * H * W = 8 values of the row-major memory
+    expected = 10.0 * ((np.linalg.norm(rows, axis=1) - 1) ** 2).sum() / (2 * 2 * 2)
+    got = gradient_penalty(disc, e, a, coef=10.0, alpha=alpha, form="authors", output="sum")
+    assert got.item() == pytest.approx(expected, rel=1e-6)
+    with pytest.raises(ValueError, match="pixel inputs"):
+        gradient_penalty(lambda x: x.sum(1), torch.ones(3, 4), torch.zeros(3, 4), form="authors")
+
+
+def test_authors_penalty_barely_acts_at_the_paper_geometry():
+    # 18 channels at 84 px, PyTorch's default initialisation: the raw-pixel gradient over B * P^2
+    # leaves (||row|| - 1)^2 ~ 1 per row, so about coef * 18 / (B * 39^2); the per-sample
+    # penalty on the sum holds 1521 logits to norm 1 and is far larger
+    torch.manual_seed(0)
+    disc = PatchDiscriminator(18)
+    g = torch.Generator().manual_seed(1)
+    e, a = (torch.randint(0, 256, (8, 18, 84, 84), dtype=torch.uint8, generator=g) for _ in range(2))
+    authors = gradient_penalty(disc, e, a, coef=10.0, form="authors", output="sum", generator=g).item()
+    two_sided = gradient_penalty(disc, e, a, coef=10.0, form="two-sided", output="sum", generator=g).item()
+    assert authors == pytest.approx(10.0 * 18 / (8 * 39 ** 2), rel=0.05)
+    assert two_sided > 100 * authors
+
+
+def test_orthogonal_initialisation_of_the_patch_discriminator():
+    disc = PatchDiscriminator(18, init="orthogonal")
+    for conv in (m for m in disc.net if isinstance(m, torch.nn.Conv2d)):
+        w = conv.weight.detach().flatten(1)  # (out, in * k * k): orthogonal rows of norm sqrt(2)
+        torch.testing.assert_close(w @ w.T, 2.0 * torch.eye(w.shape[0]), atol=1e-4, rtol=0)
+        assert (conv.bias == 0).all()
+    default = PatchDiscriminator(18)
+    assert not (default.net[0].bias == 0).all()
+    with pytest.raises(ValueError, match="init must be"):
+        PatchDiscriminator(18, init="xavier")
+
+
 def test_one_sided_penalty_gradient_matches_the_full_double_backward():
     # the one-sided penalty builds the double-backward graph only for the samples whose norm
     # exceeds 1; with none, some and all of them active its value and its gradient w.r.t. the

@@ -1,6 +1,7 @@
 """ROT: the Sinkhorn plan, optimal-transport rewards, the soft Q-filter, BC pretraining, real runs."""
 
 import csv
+import math
 import os
 import signal
 import subprocess
@@ -12,32 +13,45 @@ import pytest
 import torch
 
 from patchail.agents import ROT, make_agent
+from patchail.agents.learner import bc_actor_term
 from patchail.config import make_config
 from patchail.data import random_replay_batch
 from patchail.rewards import cosine_cost, ot_rewards, sinkhorn_plan
 from patchail.training import load_checkpoint
+from sinkhorn_reference import reference_ot_rewards
 
 PATCHAIL = [sys.executable, "-m", "patchail.cli"]
 OBS = (9, 32, 32)
 
 
-def test_sinkhorn_plan_has_uniform_marginals():
+def test_sinkhorn_plan_of_a_simple_cost():
     cost = torch.tensor([[0.0, 1.0], [1.0, 0.0], [0.5, 0.5]])
-    plan = sinkhorn_plan(cost, eps=0.05, iters=100)  # the default iterations
-    torch.testing.assert_close(plan.sum(1), torch.full((3,), 1 / 3), atol=1e-4, rtol=0)
+    plan = sinkhorn_plan(cost, eps=0.05, iters=100)
+    torch.testing.assert_close(plan.sum(1), torch.full((3,), 1 / 3), atol=1e-6, rtol=0)
     torch.testing.assert_close(plan.sum(0), torch.full((2,), 1 / 2), atol=1e-6, rtol=0)
     # a square cost with a zero diagonal: the plan goes (almost) all along the diagonal, 1/n each
     plan = sinkhorn_plan(torch.ones(4, 4) - torch.eye(4), eps=0.01, iters=200)
     torch.testing.assert_close(plan, torch.eye(4) / 4, atol=1e-6, rtol=0)
 
 
-def test_sinkhorn_row_marginals_converge_on_a_random_cost():
+@pytest.mark.parametrize("eps,iters", [(0.05, 100), (0.01, 1000)])
+def test_sinkhorn_plan_marginals_match_on_a_random_cost(eps, iters):
     g = torch.Generator().manual_seed(0)
-    cost = cosine_cost(torch.randn(125, 50, generator=g), torch.randn(90, 50, generator=g))
-    plan = sinkhorn_plan(cost, eps=0.05, iters=100)
-    assert (plan >= 0).all()
-    torch.testing.assert_close(plan.sum(1), torch.full((125,), 1 / 125), atol=1e-4 / 125, rtol=0)
-    torch.testing.assert_close(plan.sum(0), torch.full((90,), 1 / 90), atol=1e-7, rtol=0)
+    cost = cosine_cost(torch.randn(125, 50, generator=g), torch.randn(90, 50, generator=g)).double()
+    plan = sinkhorn_plan(cost, eps=eps, iters=iters)
+    assert plan.dtype == torch.float64 and (plan >= 0).all()
+    torch.testing.assert_close(plan.sum(1), torch.full((125,), 1 / 125, dtype=torch.float64), atol=1e-6, rtol=0)
+    torch.testing.assert_close(plan.sum(0), torch.full((90,), 1 / 90, dtype=torch.float64), atol=1e-6, rtol=0)
+
+
+def test_pot_rewards_agree_with_the_log_domain_reference_at_the_same_eps():
+    g = torch.Generator().manual_seed(3)
+    agent = torch.randn(125, 50, generator=g)
+    experts = [torch.randn(n, 50, generator=g) for n in (80, 125, 100)]
+    rewards, _ = ot_rewards(agent, experts, eps=0.05, iters=100)
+    reference = reference_ot_rewards(agent, experts, eps=0.05, iters=100)
+    assert reference.abs().max() > 1e-3  # rewards of a size where 1e-7 is a real agreement
+    torch.testing.assert_close(rewards.double(), reference, atol=1e-7, rtol=0)
 
 
 def test_cosine_cost_by_hand():
@@ -86,6 +100,107 @@ def test_soft_q_filter_counts_where_the_expert_action_dominates(expert_sign, exp
     batch = random_replay_batch(16, OBS, 2)
     action = torch.full((16, 2), expert_sign)
     assert learner.q_filter(batch.obs, action).item() == expected
+
+
+class ConstantCritic(torch.nn.Module):
+    """Q(s, a) = q whatever the state and action."""
+
+    def __init__(self, q: float) -> None:
+        super().__init__()
+        self.q = q
+
+    def forward(self, h, action):
+        q = torch.full((len(h),), self.q)
+        return q, q
+
+
+def zero_policy(learner) -> None:
+    """The actor's mean action is tanh(0) = 0 for every observation."""
+    with torch.no_grad():
+        for p in learner.actor.policy.parameters():
+            p.zero_()
+
+
+@pytest.mark.parametrize("bc_sign,expected", [(1.0, 1.0), (-1.0, 0.0)])
+def test_rot_q_filter_compares_the_frozen_bc_policy_with_the_policy_on_replay_states(bc_sign, expected):
+    agent = make_agent(OBS, 2, make_config("smoke", method="rot"))
+    assert agent.cfg.rot_q_filter == "bc-snapshot"
+    agent.learner.critic = FixedCritic(10.0)  # Q rates actions by the sign of their sum
+    zero_policy(agent.learner)  # pi(s) = 0
+    agent.bc_policy = lambda obs: torch.full((len(obs), 2), bc_sign)  # pi_BC(s) = +-1 everywhere
+    replay = random_replay_batch(16, OBS, 2)
+    expert = random_replay_batch(16, OBS, 2)._replace(action=torch.full((16, 2), -bc_sign))  # never consulted
+    assert agent.q_filter(replay.obs, expert).item() == expected
+
+
+def test_rot_freezes_the_pretrained_policy_when_phase_two_starts():
+    agent = make_agent(OBS, 2, make_config("smoke", method="rot"))
+    obs = random_replay_batch(8, OBS, 2).obs
+    before = agent.learner.policy_snapshot()(obs)
+    agent.q_filter(obs, None)  # the first Q-filter of phase 2 freezes pi_BC
+    zero_policy(agent.learner)  # the policy moves on; pi_BC does not
+    torch.testing.assert_close(agent.bc_policy(obs), before)
+    assert not any(p.requires_grad for p in agent.bc_policy.parameters())
+    restored = make_agent(OBS, 2, make_config("smoke", method="rot"))
+    restored.load_state_dict(agent.state_dict())
+    torch.testing.assert_close(restored.bc_policy(obs), before)
+
+
+@pytest.mark.parametrize("lam", [0.0, 0.25, 1.0])
+def test_rot_actor_loss_by_hand(lam):
+    """-(1 - l) * Q - 0.03 * l * mean_i sum_d log N(a_E; mu, 0.1), with mu = 0 and Q = 5."""
+    cfg = make_config("smoke", method="rot")
+    assert (cfg.rot_actor_loss, cfg.rot_alpha, cfg.bc_std) == ("mixed-logprob", 0.03, 0.1)
+    agent = make_agent(OBS, 2, cfg)
+    learner = agent.learner
+    learner.critic = ConstantCritic(5.0)
+    zero_policy(learner)
+    a_e = torch.tensor([[0.1, -0.2]] * 4 + [[0.3, 0.0]] * 4)
+    expert = random_replay_batch(8, OBS, 2)._replace(action=a_e)
+    term, nll = bc_actor_term(learner, expert.obs, expert.action, torch.tensor(lam), cfg.rot_actor_loss,
+                              cfg.rot_alpha, cfg.bc_std)
+    # log N(a; 0, 0.1) per dimension: -a^2 / 0.02 - log 0.1 - log(2 pi) / 2
+    per_dim = lambda a: -a ** 2 / 0.02 - math.log(0.1) - 0.5 * math.log(2 * math.pi)  # noqa: E731
+    mean_log_lik = (4 * (per_dim(0.1) + per_dim(-0.2)) + 4 * (per_dim(0.3) + per_dim(0.0))) / 8
+    assert nll.item() == pytest.approx(-mean_log_lik, rel=1e-6)
+    assert term.loss.item() == pytest.approx(-0.03 * lam * mean_log_lik, rel=1e-6, abs=1e-9)
+    h = learner.encoder(random_replay_batch(8, OBS, 2).obs).detach()
+    metrics = learner.update_actor(h, step=0, extra=term)
+    assert metrics["train/actor_loss"].item() == pytest.approx(-(1 - lam) * 5.0 - 0.03 * lam * mean_log_lik,
+                                                               rel=1e-6)
+
+
+def test_rot_embedding_targets_are_hard_copies_refreshed_every_10000_steps():
+    agent = make_agent(OBS, 2, make_config("smoke", method="rot", rot_target_every_steps=10_000))
+    obs = random_replay_batch(6, OBS, 2).obs
+    first = agent.embed(obs)  # the first episode's end: copies of the pretrained encoder and actor trunk
+    torch.testing.assert_close(first, agent.learner.actor.trunk(agent.learner.encoder(obs)).detach())
+    with torch.no_grad():
+        for p in agent.learner.actor.trunk.parameters():
+            p.add_(0.5)
+    for step in (1, 5_000, 9_999):
+        agent.refresh_embedder(step)
+        torch.testing.assert_close(agent.embed(obs), first)  # not before step 10 000
+    agent.refresh_embedder(10_000)
+    moved = agent.embed(obs)
+    assert not torch.allclose(moved, first)
+    torch.testing.assert_close(moved, agent.learner.actor.trunk(agent.learner.encoder(obs)).detach())
+    assert agent.embed_copies == 1
+
+
+@pytest.mark.parametrize("preset", ["cpu", "paper"])
+def test_rot_explores_with_a_fixed_std_after_pretraining(preset):
+    cfg = make_config(preset, method="rot", device="cpu")
+    assert cfg.rot_std_schedule == "0.1" and cfg.exploration_steps == 0
+    agent = make_agent(OBS, 2, cfg.replace(image_size=32, encoder_strides="2,1,1,1"))
+    # the learner's exploration (and target smoothing) std, from the first online step on
+    assert [agent.learner.std(step) for step in (0, 1, 10_000, 10 ** 6)] == [0.1] * 4
+    rl = make_config(preset, device="cpu")
+    assert rl.std_schedule.startswith("linear(1.0")  # the learner's own schedule starts at 1.0
+
+
+def test_rot_paper_preset_pretrains_as_long_as_rot():
+    assert make_config("paper", method="rot").rot_bc_pretrain_steps == 55_000  # 110 000 frames at repeat 2
 
 
 def test_bc_pretraining_lowers_the_bc_loss():

@@ -14,8 +14,8 @@ from dataclasses import dataclass, field, fields
 from typing import Any
 
 from patchail.errors import PatchailError
-from patchail.options import (Aggregation, DiscAugmentation, GPForm, GPOutput, ObsType, Precision, RewardKind,
-                              SimilarityMode, choices)
+from patchail.options import (Aggregation, BCActorLoss, DiscAugmentation, DiscInit, GPForm, GPInput, GPOutput, ObsType,
+                              Precision, QFilter, RewardKind, SimilarityMode, choices)
 
 
 class ConfigError(PatchailError, ValueError):
@@ -94,12 +94,17 @@ class Config:
     disc_frames: int = _f(0, "newest frames of each observation the patch discriminator sees (0: all "
                              "frame_stack; 1 with disc_pair=false: the pose alone, no motion)", flag="disc-frames")
     disc_aug: DiscAugmentation = _f("shift", "discriminator augmentation", flag="disc-aug", grid="disc-aug")
+    disc_init: DiscInit = _f("default", "patch discriminator's initial weights: PyTorch's default, or orthogonal "
+                                        "with the ReLU gain and zero biases (the authors' code)")
     disc_lr: float = _f(1e-4, "Adam learning rate of the discriminator")
     disc_batch_size: int = _f(256, "expert and agent samples per discriminator step (each)")
     disc_hidden_dim: int = _f(1024, "MLP width of the encoder-based baselines' discriminators")
     gp_coef: float = _f(10.0, "gradient penalty coefficient (0 disables)")
-    gp_form: GPForm = _f("two-sided", "gradient penalty (||g|| - 1)^2, or one-sided max(0, ||g|| - 1)^2")
+    gp_form: GPForm = _f("two-sided", "gradient penalty: per sample (||g|| - 1)^2 (two-sided) or max(0, ||g|| - 1)^2 "
+                                      "(one-sided), or the authors' code's form (patch methods; docs/rewards.md)")
     gp_output: GPOutput = _f("sum", "the penalty's gradient is of the sum, or of the mean, of a sample's patch logits")
+    gp_input: GPInput = _f("input", "encoder baselines: the penalty's gradient is with respect to the discriminator's "
+                                    "input, or to its trunk's output features (the authors' code)")
     reward_kind: RewardKind = _f("airl", "reward transform h: airl (log D - log(1-D)), gail (-log(1-D)), logd (log D)",
                                  flag="reward", grid="reward")
     aggregation: Aggregation = _f("mean", "patch reward aggregation", flag="aggregation", grid="aggregation")
@@ -116,11 +121,27 @@ class Config:
     bc_weight: float = _f(0.0, "initial weight of the BC loss added to the actor loss of the AIL methods (needs demo "
                                "actions; rot has its own Q-filtered BC term)", flag="bc-weight",
                           grid="bc-augmented", grid_values=(1.0,), grid_with={"episodes": 1})
-    bc_anneal_steps: int = _f(100_000, "agent steps over which the BC weight decays linearly to 0")
+    bc_anneal_steps: int = _f(100_000, "agent steps over which the BC weight decays linearly to bc_final_weight")
+    bc_final_weight: float = _f(0.0, "the BC weight after bc_anneal_steps (the authors' code: 0.01)")
+    bc_actor_loss: BCActorLoss = _f("added-mse", "how the annealed BC term enters the actor loss: -Q + c*w*MSE "
+                                                 "(added-mse), or -(1-w)*Q - c*w*log N(a_E; mu, bc_std) (mixed-logprob)")
+    bc_coef: float = _f(1.0, "c: the factor of the annealed BC term (the authors' code: 0.03 with mixed-logprob)")
+    bc_std: float = _f(0.1, "std of the Gaussian policy whose log-likelihood of the expert's action is the "
+                            "mixed-logprob BC term (AIL methods and rot)")
     # --- ROT (method rot; docs/imitation.md says where each value comes from)
     rot_bc_pretrain_steps: int = _f(10_000, "rot: behaviour-cloning steps on the demos before online training")
-    rot_alpha: float = _f(1.0, "rot: weight alpha of the Q-filtered BC term in the actor loss")
-    rot_sinkhorn_eps: float = _f(0.05, "rot: entropic regularisation of the Sinkhorn OT plan")
+    rot_std_schedule: str = _f("0.1", "rot: exploration std (epsilon on Atari) after pretraining, a float or "
+                                      "linear(...); empty: the learner's std_schedule (ROT: a fixed 0.1)")
+    rot_q_filter: QFilter = _f("bc-snapshot", "rot: the soft Q-filter compares a frozen copy of the pretrained "
+                                              "policy with the policy on replay states (ROT), or the expert's "
+                                              "action with the policy's on expert states")
+    rot_actor_loss: BCActorLoss = _f("mixed-logprob", "rot: -(1-l)*Q - alpha*l*log N(a_E; mu, bc_std) "
+                                                      "(mixed-logprob, ROT's), or -Q + alpha*l*MSE (added-mse)")
+    rot_alpha: float = _f(0.03, "rot: factor alpha of the Q-filtered BC term in the actor loss (ROT: 0.03)")
+    rot_target_every_steps: int = _f(10_000, "rot: agent steps between hard copies of the encoder and actor trunk "
+                                             "that embed observations for the OT cost (0: the online encoder and "
+                                             "the target critic's trunk)")
+    rot_sinkhorn_eps: float = _f(0.01, "rot: entropic regularisation of the Sinkhorn OT plan (ROT: 0.01)")
     rot_sinkhorn_iters: int = _f(100, "rot: Sinkhorn iterations per reward computation")
     rot_reward_target: float = _f(10.0, "rot: the OT rewards are scaled once so that the first episode's "
                                         "return has this magnitude")
@@ -140,14 +161,15 @@ class Config:
                     "batch_size", "feature_dim", "hidden_dim", "encoder_channels", "update_every_steps",
                     "eval_every_frames", "log_every_frames", "checkpoint_every_frames", "lr",
                     "disc_kernel_size", "disc_width", "disc_batch_size", "disc_hidden_dim", "bc_anneal_steps",
-                    "disc_lr", "reward_scale", "rot_sinkhorn_eps", "rot_sinkhorn_iters", "rot_reward_target",
+                    "disc_lr", "reward_scale", "rot_sinkhorn_eps", "bc_std", "rot_sinkhorn_iters", "rot_reward_target",
                     "max_episode_steps"]
         for key in positive:
             if getattr(self, key) <= 0:
                 raise ConfigError(f"config key {key!r} must be > 0, got {getattr(self, key)!r}")
         for key in ["exploration_steps", "eval_episodes", "aug_pad", "num_threads", "seed", "actor_preact_penalty",
                     "episodes", "gp_coef", "bc_weight", "feature_target_every_steps", "sim_lambda",
-                    "rot_bc_pretrain_steps", "rot_alpha", "reward_clip",
+                    "rot_bc_pretrain_steps", "rot_alpha", "reward_clip", "bc_final_weight", "bc_coef",
+                    "rot_target_every_steps",
                     "stop_return", "max_minutes"]:
             if getattr(self, key) < 0:
                 raise ConfigError(f"config key {key!r} must be >= 0, got {getattr(self, key)!r}")
@@ -172,10 +194,12 @@ class Config:
         if not re.fullmatch(r"(auto|cpu|cuda(:\d+)?)", self.device):
             raise ConfigError(f"config key 'device' must be cpu, cuda[:N] or auto, got {self.device!r}")
         self._validate_method()
-        try:
-            parse_schedule(self.std_schedule)
-        except ValueError as exc:
-            raise ConfigError(f"config key 'std_schedule': {exc}") from None
+        for key in ("std_schedule", "rot_std_schedule"):
+            if key == "std_schedule" or self.rot_std_schedule:
+                try:
+                    parse_schedule(getattr(self, key))
+                except ValueError as exc:
+                    raise ConfigError(f"config key {key!r}: {exc}") from None
         return self
 
     def _parsed_strides(self, key: str) -> tuple[int, int, int, int]:
@@ -208,6 +232,17 @@ class Config:
                               "observations through an encoder")
         if self.obs_type != "pixels":
             raise ConfigError(f"config key 'obs_type' must be pixels for imitation (method {self.method!r})")
+        if self.gp_form == "authors" and not method.has_patches:
+            raise ConfigError(f"config key 'gp_form': the authors' form views a pixel gradient as one row per "
+                              f"channel, for the patch methods; {self.method} uses two-sided or one-sided")
+        if self.gp_input == "trunk" and not method.judges_features:
+            raise ConfigError(f"config key 'gp_input': 'trunk' is for the encoder baselines; {self.method} has no "
+                              "trunk in its discriminator")
+        mixed = [key for key, used in (("bc_actor_loss", self.bc_weight > 0), ("rot_actor_loss", method.q_filtered_bc))
+                 if used and getattr(self, key) == "mixed-logprob"]
+        if mixed and is_atari_task(self.task):
+            raise ConfigError(f"config key {mixed[0]!r}: mixed-logprob is the log-likelihood of a Gaussian policy; "
+                              f"the Atari learner (task {self.task!r}) uses added-mse")
         if method.has_patches:
             from patchail.agents.learners import patch_strides, patch_variant
             from patchail.rewards.discriminators import conv_geometry, patch_layers
@@ -333,8 +368,10 @@ def parse_schedule(spec: str):
 
 
 def _paper() -> Config:
-    # the hardware decides device and precision (a run shows and stores what they resolved to)
-    return Config(device="auto", precision="auto")
+    # The paper's table, and the authors' code where the table is silent (docs/presets.md): their
+    # discriminator takes half the learner's batch, 128 expert and 128 agent samples. The hardware
+    # decides device and precision (a run shows and stores what they resolved to).
+    return Config(device="auto", precision="auto", disc_batch_size=128)
 
 
 def _cpu() -> Config:
@@ -453,6 +490,26 @@ ATARI_PRESET_CHANGES: dict[str, dict[str, Any]] = {
 }
 
 
+#: Per-task changes of a preset on the DMC tasks, for every method on the task (docs/presets.md
+#: says why each exists). They apply on top of the method's own preset changes; an explicit value
+#: (``--set``, a flag, a sweep grid) wins. ``patchail config --preset P --task T`` prints the row.
+TASK_PRESET_CHANGES: dict[str, dict[str, dict[str, Any]]] = {
+    "cpu": {
+        # 200K frames at action repeat 4: 50 000 agent steps, twice cartpole's at repeat 8; the
+        # exploration noise reaches its floor halfway, as on cartpole
+        "walker_stand": {"action_repeat": 4, "frames": 200_000, "std_schedule": "linear(1.0,0.1,25000)"},
+        # spinning is motion: the patch discriminator judges the whole stack of s' (3 frames), not one pose
+        "finger_spin": {"action_repeat": 4, "frames": 200_000, "std_schedule": "linear(1.0,0.1,25000)",
+                        "disc_frames": 0},
+    },
+}
+
+
+def task_preset_changes(preset: str, task: str) -> dict[str, Any]:
+    """The row of :data:`TASK_PRESET_CHANGES` for ``task`` under ``preset`` (empty if none)."""
+    return dict(TASK_PRESET_CHANGES.get(preset, {}).get(task, {}))
+
+
 def coerce(key: str, raw: str) -> Any:
     """Parse ``raw`` (a string from the command line) into the type of field ``key``."""
     types = field_types()
@@ -500,14 +557,21 @@ def make_config(preset: str = "paper", **overrides: Any) -> Config:
     method = overrides.get("method", base.method)
     from patchail.agents.registry import is_imitation, method_class
 
-    if is_imitation(method):  # the method's own defaults (the paper's table), then its preset changes
-        overrides = {**method_class(method).config_defaults(preset, atari), **overrides}
+    method_defaults = method_class(method).config_defaults(preset, atari) if is_imitation(method) else {}
+    # the method's own defaults (the paper's table) and preset changes, then the task's, then explicit values
+    task_changes = task_preset_changes(preset, overrides.get("task", base.task))
+    if not (is_imitation(method) and method_class(method).has_patches):
+        task_changes.pop("disc_frames", None)  # a patch discriminator's input: the other methods have none
+    overrides = {**method_defaults, **task_changes, **overrides}
     return base.replace(**overrides).validate()
 
 
 #: Keys added to :class:`Config` after runs were written without them, with the value those runs
 #: behaved by (a key not listed here takes its default).
-ADDED_KEYS = {"gp_form": "one-sided", "gp_output": "mean"}
+ADDED_KEYS = {"gp_form": "one-sided", "gp_output": "mean", "gp_input": "input", "disc_init": "default",
+              "bc_final_weight": 0.0, "bc_actor_loss": "added-mse", "bc_coef": 1.0, "bc_std": 0.1,
+              "rot_std_schedule": "", "rot_q_filter": "expert", "rot_actor_loss": "added-mse",
+              "rot_target_every_steps": 0}
 
 
 def saved_defaults() -> dict[str, Any]:

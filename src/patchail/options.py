@@ -21,8 +21,24 @@ DiscAugmentation = Literal["shift", "cutout", "crop_resize", "randaugment", "non
 #: Precision of the network forwards; ``auto``: bf16 where the hardware runs it natively
 #: (:func:`patchail.hardware.resolve_precision`), else fp32.
 Precision = Literal["auto", "fp32", "bf16"]
-#: Gradient penalty (Gulrajani et al.): ``(||g|| - 1)^2``, or ``max(0, ||g|| - 1)^2``.
-GPForm = Literal["two-sided", "one-sided"]
+#: Gradient penalty: per sample (Gulrajani et al.) ``(||g|| - 1)^2`` or ``max(0, ||g|| - 1)^2``, or
+#: the authors' code's form on the batch's gradient viewed as one row per input channel
+#: (:func:`patchail.rewards.gradient_penalty`).
+GPForm = Literal["two-sided", "one-sided", "authors"]
+#: Where an encoder baseline's penalty takes its gradient: the discriminator's input, or the
+#: features its trunk outputs (the input of its MLP head; the authors' code).
+GPInput = Literal["input", "trunk"]
+#: Initial weights of the patch discriminator: PyTorch's default, or orthogonal with the ReLU gain
+#: and zero biases (the authors' code, as DrQ-v2's encoder).
+DiscInit = Literal["default", "orthogonal"]
+#: How a BC term enters the actor loss (annealed BC of the AIL methods, and ROT's):
+#: ``added-mse`` ``-mean Q + c * w * MSE(mu, a_E)``; ``mixed-logprob``
+#: ``-(1 - w) * mean Q - c * w * mean log N(a_E; mu, std)`` (ROT's and the authors' code).
+BCActorLoss = Literal["added-mse", "mixed-logprob"]
+#: ROT's soft Q-filter: the share of replay states where a frozen copy of the pretrained policy
+#: beats the policy, ``Q(s, pi_BC(s)) > Q(s, pi(s))`` (ROT), or of expert states where the expert's
+#: action does, ``Q(s_E, a_E) > Q(s_E, pi(s_E))``.
+QFilter = Literal["bc-snapshot", "expert"]
 #: Whose input gradient the penalty takes: the sum, or the mean, of a sample's patch logits.
 GPOutput = Literal["sum", "mean"]
 #: What the environment returns.

@@ -75,6 +75,20 @@ class DuelingHead(nn.Module):
         return dueling_q(self.value(x), self.advantage(x))
 
 
+class _FrozenGreedy(nn.Module):
+    """A Q network without gradients whose output is the greedy action index ``(B, 1)``."""
+
+    def __init__(self, net: nn.Module, autocast) -> None:
+        super().__init__()
+        self.net = net.requires_grad_(False).eval()
+        self._autocast = autocast
+
+    @torch.no_grad()
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        with self._autocast():
+            return self.net(obs).float().argmax(1, keepdim=True)
+
+
 class DuelingDQNAgent(PersistentLearner):
     """The Dueling Double DQN learner.
 
@@ -155,8 +169,10 @@ class DuelingDQNAgent(PersistentLearner):
         q = self.q_values(obs).gather(1, action[:, None]).squeeze(1)
         loss = F.smooth_l1_loss(q, target)
         extra = actor_extra() if actor_extra else None
+        if extra is not None and not (isinstance(extra.q_weight, float) and extra.q_weight == 1.0):
+            raise ValueError("the Dueling DQN learner has no actor loss to scale: its extra terms need q_weight 1")
         self.opt.zero_grad(set_to_none=True)
-        (loss if extra is None else loss + extra).backward()
+        (loss if extra is None else loss + extra.loss).backward()
         self.opt.step()
         self.soft_update_target()
         return {"train/critic_loss": loss.detach(), "train/critic_q": q.detach().mean(),
@@ -184,6 +200,15 @@ class DuelingDQNAgent(PersistentLearner):
         with self.autocast():
             logits = self.q(h).float()
         return F.cross_entropy(logits, action.view(-1).long())
+
+    def policy_snapshot(self) -> nn.Module:
+        """A frozen copy of the greedy policy: observations ``(B, k, H, W)`` -> action indices ``(B, 1)``."""
+        net = nn.Sequential(copy.deepcopy(self.encoder), copy.deepcopy(self.q))
+        return _FrozenGreedy(net, self.autocast)
+
+    def embedding_modules(self) -> tuple[nn.Module, nn.Module]:
+        """``(encoder, Q head trunk)``: what ROT copies to embed observations for its OT cost."""
+        return self.encoder, self.q.trunk
 
     @torch.no_grad()
     def embed(self, obs: torch.Tensor) -> torch.Tensor:

@@ -20,6 +20,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from patchail.agents.learner import ActorTerm
 from patchail.config import Config, parse_schedule, parse_strides
 from patchail.data.batches import ReplayBatch
 from patchail.networks import Actor, Critic, Encoder, IdentityEncoder, random_shift
@@ -40,6 +41,20 @@ def adam(params, lr: float) -> torch.optim.Adam:
     """Adam with the fused kernel: one pass over all parameters instead of a loop of small ops
     per tensor (faster for the many small tensors of these networks; docs/benchmarks.md measures it)."""
     return torch.optim.Adam(params, lr=lr, fused=True)
+
+
+class _FrozenPolicy(torch.nn.Module):
+    """A network without gradients that maps observations to actions under the learner's autocast."""
+
+    def __init__(self, net: torch.nn.Module, autocast) -> None:
+        super().__init__()
+        self.net = net.requires_grad_(False).eval()
+        self._autocast = autocast
+
+    @torch.no_grad()
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        with self._autocast():
+            return self.net(obs).float()
 
 
 class PersistentLearner:
@@ -176,10 +191,10 @@ class DrQV2Agent(PersistentLearner):
         metrics = {"train/critic_loss": loss.detach(), "train/critic_q": q, "train/critic_target": target}
         return metrics, h.detach()
 
-    def update_actor(self, h: torch.Tensor, step: int, extra_loss: torch.Tensor | None = None) -> dict:
+    def update_actor(self, h: torch.Tensor, step: int, extra: ActorTerm | None = None) -> dict:
         """One actor step maximising ``min(Q1, Q2)`` on detached features ``h`` ``(B, repr_dim)``.
 
-        ``extra_loss`` (a scalar depending on the actor, e.g. a BC term) is added to the loss.
+        ``extra`` (e.g. a BC term) adds its loss and scales the Q term by its ``q_weight``.
         """
         with self.autocast():
             pre = self.actor.pre_tanh(h)
@@ -187,12 +202,13 @@ class DrQV2Agent(PersistentLearner):
         action = sample_clipped(mean, self.std(step), self.cfg.std_clip, self.generator)
         with self.autocast():
             q1, q2 = self.critic(h, action)
-        loss = -torch.min(q1, q2).float().mean()
+        q = torch.min(q1, q2).float().mean()
+        loss = -q if extra is None or isinstance(extra.q_weight, float) and extra.q_weight == 1.0 else -extra.q_weight * q
         if self.cfg.actor_preact_penalty > 0:
             # a saturated tanh gets no gradient from Q; this pulls its input back (deviation, docs/presets.md)
             loss = loss + self.cfg.actor_preact_penalty * pre.float().pow(2).mean()
-        if extra_loss is not None:
-            loss = loss + extra_loss
+        if extra is not None:
+            loss = loss + extra.loss
         self.actor_opt.zero_grad(set_to_none=True)
         loss.backward()
         self.actor_opt.step()
@@ -208,17 +224,17 @@ class DrQV2Agent(PersistentLearner):
             tp.lerp_(p, tau)
 
     def update_on_rewards(self, batch: ReplayBatch, reward: torch.Tensor, step: int,
-                          actor_extra: Callable[[], torch.Tensor | None] | None = None) -> dict[str, torch.Tensor]:
+                          actor_extra: Callable[[], ActorTerm | None] | None = None) -> dict[str, torch.Tensor]:
         """One learner step on ``batch`` (on this agent's device) with the n-step ``reward`` ``(B,)``
         given by the caller: critic and encoder, then actor, then the target critic.
 
-        ``actor_extra()`` is called between the critic and the actor step; a tensor it returns
-        (a scalar depending on the actor, e.g. an annealed BC term) is added to the actor loss.
+        ``actor_extra()`` is called between the critic and the actor step; an :class:`ActorTerm`
+        it returns (e.g. an annealed BC term) enters the actor loss.
         """
         obs = self.augment(batch.obs)
         next_obs = self.augment(batch.next_obs)
         metrics, h = self.update_critic(obs, batch.action, reward, batch.discount, next_obs, step)
-        metrics.update(self.update_actor(h, step, extra_loss=actor_extra() if actor_extra else None))
+        metrics.update(self.update_actor(h, step, extra=actor_extra() if actor_extra else None))
         self.soft_update_target()
         return metrics
 
@@ -237,6 +253,23 @@ class DrQV2Agent(PersistentLearner):
             h = self.encoder(self.augment(obs))
         with self.autocast():
             return F.mse_loss(self.actor(h).float(), action.float())
+
+    def bc_mean(self, obs: torch.Tensor) -> torch.Tensor:
+        """The actor's mean action ``(B, A)`` on augmented ``obs``, features detached (the
+        Gaussian policy's mean of a mixed-logprob BC term)."""
+        with torch.no_grad(), self.autocast():
+            h = self.encoder(self.augment(obs))
+        with self.autocast():
+            return self.actor(h).float()
+
+    def policy_snapshot(self) -> torch.nn.Module:
+        """A frozen copy of the policy: uint8 observations ``(B, 3k, H, W)`` -> mean actions ``(B, A)``
+        (ROT's pretrained policy for its Q-filter)."""
+        return _FrozenPolicy(torch.nn.Sequential(copy.deepcopy(self.encoder), copy.deepcopy(self.actor)), self.autocast)
+
+    def embedding_modules(self) -> tuple[torch.nn.Module, torch.nn.Module]:
+        """``(encoder, actor trunk)``: what ROT copies to embed observations for its OT cost."""
+        return self.encoder, self.actor.trunk
 
     @torch.no_grad()
     def q_filter(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:

@@ -22,6 +22,7 @@ from typing import ClassVar
 import torch
 
 from patchail.agents.drqv2 import adam
+from patchail.agents.learner import ActorTerm, bc_actor_term
 from patchail.agents.learners import make_learner
 from patchail.augment import disc_augment
 from patchail.config import Config, parse_schedule
@@ -76,6 +77,8 @@ class ImitationAgent:
     #: Rewards are computed per finished episode and written into replay (:meth:`episode_rewards`);
     #: the replay then samples finished episodes only.
     rewards_at_episode_end: ClassVar[bool] = False
+    #: The actor loss carries ROT's Q-filtered BC term (the ``rot_*`` keys), not the annealed one.
+    q_filtered_bc: ClassVar[bool] = False
     #: Config keys the method does not read; a sweep grid leaves them out of its runs (and names).
     ignored_keys: ClassVar[tuple[str, ...]] = ()
     #: Config values the method brings, from the paper's table (an explicit value wins).
@@ -96,7 +99,7 @@ class ImitationAgent:
     def __init__(self, obs_shape: tuple[int, int, int], action_dim: int, cfg: Config) -> None:
         self.cfg = cfg
         self.obs_shape = tuple(obs_shape)
-        self.learner = make_learner(obs_shape, action_dim, cfg, with_critic=self.learns_online)
+        self.learner = make_learner(obs_shape, action_dim, self.learner_config(cfg), with_critic=self.learns_online)
         self.device = self.learner.device
         self.generator = self.learner.generator  # one random stream per run: augmentations, penalty, noise
         self.metric_keys = tuple(dict.fromkeys(self.learner.metric_keys + self.metric_keys))
@@ -108,7 +111,7 @@ class ImitationAgent:
                 torch.manual_seed(cfg.seed + 7919)  # independent of the learner's initial weights
                 self.disc = self.build_discriminator().to(self.device)
             self.disc_opt = adam(self.disc.parameters(), cfg.disc_lr)
-        self.bc_weight = parse_schedule(f"linear({cfg.bc_weight},0,{cfg.bc_anneal_steps})")
+        self.bc_weight = parse_schedule(f"linear({cfg.bc_weight},{cfg.bc_final_weight},{cfg.bc_anneal_steps})")
 
     @classmethod
     def config_defaults(cls, preset: str, atari: bool = False) -> dict:
@@ -122,6 +125,10 @@ class ImitationAgent:
         return out
 
     # ------------------------------------------------------------------ the method's hooks
+    def learner_config(self, cfg: Config) -> Config:
+        """The config the base learner is built with (the run's, unless the method changes it)."""
+        return cfg
+
     def build_discriminator(self) -> torch.nn.Module:
         """The method's discriminator (called once, under a seeded RNG)."""
         raise NotImplementedError
@@ -194,7 +201,8 @@ class ImitationAgent:
         loss = patch_discriminator_loss(ze, za)
         if cfg.gp_coef > 0:
             with self.learner.autocast():
-                penalty, grad_norm = gradient_penalty(self.disc, xe[:n], xa[:n], cfg.gp_coef, generator=self.generator,
+                judge, pe, pa = self.penalty_inputs(xe[:n], xa[:n])
+                penalty, grad_norm = gradient_penalty(judge, pe, pa, cfg.gp_coef, generator=self.generator,
                                                       form=cfg.gp_form, output=cfg.gp_output, return_norm=True)
         else:
             penalty = grad_norm = torch.zeros((), device=self.device)
@@ -205,6 +213,11 @@ class ImitationAgent:
         return {"disc/loss": loss.detach(), "disc/penalty": penalty.detach(), "disc/grad_norm": grad_norm,
                 "disc/expert_acc": (ze > 0).float().mean(), "disc/agent_acc": (za < 0).float().mean(),
                 "disc/expert_logit": ze.mean(), "disc/agent_logit": za.mean()}
+
+    def penalty_inputs(self, expert_x: torch.Tensor, agent_x: torch.Tensor):
+        """``(judge, expert, agent)``: what the gradient penalty differentiates, and at which inputs.
+        The discriminator at its own inputs by default (pixels, or features for shared-enc)."""
+        return self.disc, expert_x, agent_x
 
     # ------------------------------------------------------------------ 2. rewards
     @torch.no_grad()
@@ -250,13 +263,14 @@ class ImitationAgent:
         metrics = self.update_discriminator(expert_pixels, agent_pixels)
         reward, sim = self.relabel(agent.obs_seq, agent.pair_weight, expert_pixels)
 
-        def bc_term() -> torch.Tensor | None:
+        def bc_term() -> ActorTerm | None:
             weight = self.bc_weight(step)
             if cfg.bc_weight <= 0 or weight <= 0:
                 return None
-            bc = self.learner.bc_loss(expert.obs, expert.action, train_encoder=False)
-            metrics.update({"train/bc_loss": bc.detach(), "train/bc_weight": torch.tensor(weight)})
-            return weight * bc
+            term, bc = bc_actor_term(self.learner, expert.obs, expert.action, weight, cfg.bc_actor_loss,
+                                     cfg.bc_coef, cfg.bc_std)
+            metrics.update({"train/bc_loss": bc, "train/bc_weight": torch.tensor(weight)})
+            return term
 
         metrics.update(self.learner.update_on_rewards(agent, reward, step, actor_extra=bc_term))
         metrics["train/batch_reward"] = reward.mean()

@@ -15,6 +15,7 @@ import torch
 
 from patchail.agents.drqv2 import adam
 from patchail.agents.imitation import ImitationAgent, in_chunks
+from patchail.agents.learner import ActorTerm, bc_actor_term
 from patchail.agents.learners import make_encoder, patch_strides, patch_variant
 from patchail.data.batches import ImitationBatch
 from patchail.rewards import (EncoderDiscriminator, LatentDiscriminator, PatchDiscriminator, aggregate_patch_rewards,
@@ -31,7 +32,10 @@ class AdversarialImitation(ImitationAgent):
     exploration noise decays over the first half of the 200 000 frames (12 500 of 25 000 agent
     steps at repeat 8), leaving the second half to learn the balance at low noise (docs/results.md)."""
 
-    preset_defaults = {"cpu": {**_CPU_UPDATE_EVERY["cpu"], "std_schedule": "linear(1.0,0.1,12500)"}}
+    preset_defaults = {"cpu": {**_CPU_UPDATE_EVERY["cpu"], "std_schedule": "linear(1.0,0.1,12500)"},
+                       # BC on top (--bc-weight) as the authors' code: linear(w, 0.01, 400 000) in ROT's mixed form
+                       "paper": {"bc_actor_loss": "mixed-logprob", "bc_coef": 0.03, "bc_final_weight": 0.01,
+                                 "bc_anneal_steps": 400_000}}
 
 
 # ---------------------------------------------------------------------- patch methods
@@ -44,15 +48,18 @@ class PatchAIL(AdversarialImitation):
     # cpu: the patch discriminator judges the pose in the newest frame only (docs/imitation.md,
     # "the pose discriminator"; docs/results.md says why)
     # and a second stride of 2 (12 x 12 patches at 56 px instead of 25 x 25): about 0.6x the update's cost
-    preset_defaults = {"cpu": {"disc_pair": False, "disc_frames": 1, "disc_strides": "2,2,1,1"}}
+    # paper: the authors' penalty (docs/rewards.md) and initialisation
+    preset_defaults = {"cpu": {"disc_pair": False, "disc_frames": 1, "disc_strides": "2,2,1,1"},
+                       "paper": {"gp_form": "authors", "gp_output": "sum", "disc_init": "orthogonal"}}
     # Atari: (s, s') pairs of 4-frame stacks as in the paper; narrower on 2 cores (docs/presets.md)
-    atari_preset_defaults = {"cpu": {"disc_width": 8}, "smoke": {"disc_width": 8}}
+    atari_preset_defaults = {"cpu": {"disc_width": 8}, "smoke": {"disc_width": 8},
+                             "paper": {"gp_form": "authors", "gp_output": "sum", "disc_init": "orthogonal"}}
 
     def build_discriminator(self) -> torch.nn.Module:
         n_obs = 2 if self.cfg.disc_pair else 1
         w = self.cfg.disc_width
         return PatchDiscriminator(n_obs * self.disc_channels, self.cfg.disc_kernel_size, variant=patch_variant(self.cfg),
-                                  channels=(w, 2 * w, 4 * w), strides=patch_strides(self.cfg))
+                                  channels=(w, 2 * w, 4 * w), strides=patch_strides(self.cfg), init=self.cfg.disc_init)
 
     def aggregated(self, logits: torch.Tensor) -> torch.Tensor:
         """``reward_scale * Aggr(h(D))`` of patch logits ``(N, P, P)`` -> ``(N,)`` (Eq. 5)."""
@@ -100,6 +107,16 @@ class EncoderAIL(AdversarialImitation):
     ``head(cat(encoder(s), encoder(s')))`` (``head(encoder(s'))`` without pairs)."""
 
     judges_features = True
+    # paper: the authors' per-sample two-sided penalty on the trunk's output, the MLP head's input
+    preset_defaults = {"paper": {"gp_form": "two-sided", "gp_input": "trunk"}}
+    atari_preset_defaults = {"paper": {"gp_form": "two-sided", "gp_input": "trunk"}}
+
+    def penalty_inputs(self, expert_x: torch.Tensor, agent_x: torch.Tensor):
+        if self.cfg.gp_input != "trunk":
+            return super().penalty_inputs(expert_x, agent_x)
+        with torch.no_grad():  # detached: the penalty acts on the head alone, as the authors' interpolates
+            fe, fa = self.disc.features(expert_x).float(), self.disc.features(agent_x).float()
+        return self.disc.head_logits, fe, fa
 
     def latent_parts(self) -> tuple[torch.nn.Module, torch.nn.Module]:
         """``(encoder, head)`` of the discriminator's logit."""
@@ -233,15 +250,19 @@ class BehaviourCloning(ImitationAgent):
 
 # ---------------------------------------------------------------------- ROT
 class ROT(ImitationAgent):
-    """ROT (Haldar et al., 2022), the BC-augmented baseline of the paper's appendix.
+    """ROT (Haldar et al., 2022), the BC-augmented baseline of the paper's appendix, as ROT's code
+    runs it (docs/imitation.md lists what differs).
 
-    Phase 1 clones the demos' actions (:meth:`pretrain`). Phase 2 fine-tunes with the learner on
-    optimal-transport rewards: when an episode ends, its observations and the expert's are
-    embedded (:meth:`DrQV2Agent.embed`), and each step is rewarded by minus its row of the
+    Phase 1 clones the demos' actions (:meth:`pretrain`) and freezes a copy of that policy,
+    ``pi_BC``. Phase 2 fine-tunes with the learner at a fixed exploration std
+    (``rot_std_schedule``) on optimal-transport rewards: when an episode ends, its observations and
+    the expert's are embedded by hard copies of the encoder and actor trunk (refreshed every
+    ``rot_target_every_steps`` agent steps), and each step is rewarded by minus its row of the
     cosine cost weighted by the entropic OT plan against the closest expert trajectory
     (:func:`patchail.rewards.ot_rewards`), scaled once so that the first episode's return has
-    magnitude ``rot_reward_target``. The actor loss adds ``alpha * lambda * BC`` on expert
-    samples, with the soft Q-filter ``lambda`` (:meth:`DrQV2Agent.q_filter`).
+    magnitude ``rot_reward_target``. The actor loss is
+    ``-(1 - l) Q - alpha * l * log N(a_E; mu(s_E), bc_std)`` (``rot_actor_loss``), with the soft
+    Q-filter ``l``: the share of replay states where ``Q(s, pi_BC(s)) > Q(s, pi(s))``.
     """
 
     name = "rot"
@@ -249,13 +270,22 @@ class ROT(ImitationAgent):
     has_discriminator = False
     needs_expert_actions = True
     rewards_at_episode_end = True
-    # its BC term is Q-filtered (rot_alpha), not the annealed one of the AIL methods
-    ignored_keys = ("bc_weight", "bc_anneal_steps")
+    q_filtered_bc = True
+    # its BC term is Q-filtered (rot_alpha), not the annealed one of the AIL methods; it explores
+    # with rot_std_schedule
+    ignored_keys = ("bc_weight", "bc_anneal_steps", "bc_final_weight", "bc_actor_loss", "bc_coef", "std_schedule")
     # the pretrained policy explores from the first step (no uniform random phase)
     defaults = {"exploration_steps": 0}
-    preset_defaults = {"cpu": {**_CPU_UPDATE_EVERY["cpu"], "rot_bc_pretrain_steps": 2_000},
-                       "smoke": {"rot_bc_pretrain_steps": 20}}
-    atari_preset_defaults = {"cpu": {"rot_bc_pretrain_steps": 2_000}, "smoke": {"rot_bc_pretrain_steps": 20}}
+    # paper: ROT's num_train_frames_bc 110 000 at action repeat 2, one update per agent step
+    preset_defaults = {"cpu": {**_CPU_UPDATE_EVERY["cpu"], "rot_bc_pretrain_steps": 10_000},
+                       "paper": {"rot_bc_pretrain_steps": 55_000},
+                       "smoke": {"rot_bc_pretrain_steps": 20, "rot_target_every_steps": 100}}
+    # Atari: a greedy learner's policy has no log-likelihood (added-mse, alpha 1), and epsilon
+    # stays at the floor of the preset's schedule
+    atari_preset_defaults = {
+        preset: {"rot_actor_loss": "added-mse", "rot_alpha": 1.0, "rot_std_schedule": floor, **extra}
+        for preset, floor, extra in (("paper", "0.01", {}), ("cpu", "0.01", {"rot_bc_pretrain_steps": 2_000}),
+                                     ("smoke", "0.05", {"rot_bc_pretrain_steps": 20, "rot_target_every_steps": 100}))}
     metric_keys = ("train/bc_loss", "rot/q_filter", "rot/reward_scale")
 
     def __init__(self, obs_shape, action_dim, cfg) -> None:
@@ -263,6 +293,12 @@ class ROT(ImitationAgent):
         self.bc_opt = adam(self.learner.policy_parameters(), cfg.lr)
         self.pretrained_steps = 0
         self.ot_scale = float("nan")  # set by the first episode
+        self.bc_policy: torch.nn.Module | None = None  # pi_BC, frozen when phase 2 starts
+        self.embedder: torch.nn.Module | None = None  # hard copies of encoder + actor trunk
+        self.embed_copies = 0
+
+    def learner_config(self, cfg):
+        return cfg.replace(std_schedule=cfg.rot_std_schedule) if cfg.rot_std_schedule else cfg
 
     # ------------------------------------------------------------------ phase 1
     def pretrain_steps(self) -> int:
@@ -275,26 +311,64 @@ class ROT(ImitationAgent):
             self.pretrained_steps += 1
         return [float(v) for v in losses]
 
+    def freeze_bc_policy(self) -> None:
+        """Keep the pretrained policy as ``pi_BC`` (once, when phase 2 starts)."""
+        if self.bc_policy is None:
+            self.bc_policy = self.learner.policy_snapshot()
+
     # ------------------------------------------------------------------ phase 2
+    def refresh_embedder(self, step: int) -> None:
+        """Copy the encoder and actor trunk into :attr:`embedder` on first use and then every
+        ``rot_target_every_steps`` agent steps (at steps 10 000, 20 000, ... by default)."""
+        every = self.cfg.rot_target_every_steps
+        if every <= 0:
+            return
+        due = step // every
+        if self.embedder is None:
+            self.embedder = copy.deepcopy(torch.nn.Sequential(*self.learner.embedding_modules())).requires_grad_(False)
+            self.embed_copies = due
+        elif due > self.embed_copies:
+            self.embedder.load_state_dict(torch.nn.Sequential(*self.learner.embedding_modules()).state_dict())
+            self.embed_copies = due
+
+    @torch.no_grad()
+    def embed(self, obs: torch.Tensor) -> torch.Tensor:
+        """Embeddings ``(T, D)`` of observations ``(T, 3k, H, W)`` for the OT cost."""
+        if self.cfg.rot_target_every_steps <= 0:
+            return self.learner.embed(obs)  # the online encoder and the target critic's trunk
+        self.refresh_embedder(0)  # the first episode ends before any update
+        with self.learner.autocast():
+            return self.embedder(obs).float()
+
     def episode_rewards(self, agent_obs: torch.Tensor, expert_trajectories: list[torch.Tensor]):
         cfg = self.cfg
-        embed = self.learner.embed
-        experts = [embed(e.to(self.device)) for e in expert_trajectories]
-        rewards, _ = ot_rewards(embed(agent_obs.to(self.device)), experts, cfg.rot_sinkhorn_eps,
+        self.freeze_bc_policy()
+        experts = [self.embed(e.to(self.device)) for e in expert_trajectories]
+        rewards, _ = ot_rewards(self.embed(agent_obs.to(self.device)), experts, cfg.rot_sinkhorn_eps,
                                 cfg.rot_sinkhorn_iters)
         if math.isnan(self.ot_scale):  # the first episode fixes the scale for the run
             self.ot_scale = cfg.rot_reward_target / max(float(rewards.sum().abs()), 1e-8)
         return (self.ot_scale * rewards).cpu()
 
+    def q_filter(self, agent_obs: torch.Tensor, expert) -> torch.Tensor:
+        """The soft Q-filter ``l`` in [0, 1] (``rot_q_filter``)."""
+        if self.cfg.rot_q_filter == "bc-snapshot":
+            self.freeze_bc_policy()
+            return self.learner.q_filter(agent_obs, self.bc_policy(agent_obs))
+        return self.learner.q_filter(expert.obs, expert.action)
+
     def update(self, batch: ImitationBatch, step: int) -> dict[str, torch.Tensor]:
+        cfg = self.cfg
         agent, expert = batch.agent.to(self.device), batch.expert.to(self.device)
+        self.refresh_embedder(step)
         metrics: dict[str, torch.Tensor] = {}
 
-        def q_filtered_bc() -> torch.Tensor:
-            lam = self.learner.q_filter(expert.obs, expert.action)
-            bc = self.learner.bc_loss(expert.obs, expert.action, train_encoder=False)
-            metrics.update({"train/bc_loss": bc.detach(), "rot/q_filter": lam})
-            return self.cfg.rot_alpha * lam * bc
+        def q_filtered_bc() -> ActorTerm:
+            lam = self.q_filter(agent.obs, expert)
+            term, bc = bc_actor_term(self.learner, expert.obs, expert.action, lam, cfg.rot_actor_loss,
+                                     cfg.rot_alpha, cfg.bc_std)
+            metrics.update({"train/bc_loss": bc, "rot/q_filter": lam})
+            return term
 
         metrics.update(self.learner.update_on_rewards(agent, agent.reward, step, actor_extra=q_filtered_bc))
         metrics["train/batch_reward"] = agent.reward.mean()
@@ -303,11 +377,23 @@ class ROT(ImitationAgent):
         return metrics
 
     def state_dict(self) -> dict:
-        return {**super().state_dict(), "bc_opt": self.bc_opt.state_dict(), "pretrained_steps": self.pretrained_steps,
-                "ot_scale": self.ot_scale}
+        state = {**super().state_dict(), "bc_opt": self.bc_opt.state_dict(), "pretrained_steps": self.pretrained_steps,
+                 "ot_scale": self.ot_scale, "embed_copies": self.embed_copies}
+        if self.bc_policy is not None:
+            state["bc_policy"] = self.bc_policy.state_dict()
+        if self.embedder is not None:
+            state["embedder"] = self.embedder.state_dict()
+        return state
 
     def load_state_dict(self, state: dict) -> None:
         super().load_state_dict(state)
         self.bc_opt.load_state_dict(state["bc_opt"])
         self.pretrained_steps = int(state["pretrained_steps"])
         self.ot_scale = float(state["ot_scale"])
+        self.embed_copies = int(state.get("embed_copies", 0))
+        if "bc_policy" in state:
+            self.bc_policy = self.learner.policy_snapshot()
+            self.bc_policy.load_state_dict(state["bc_policy"])
+        if "embedder" in state:
+            self.embedder = copy.deepcopy(torch.nn.Sequential(*self.learner.embedding_modules())).requires_grad_(False)
+            self.embedder.load_state_dict(state["embedder"])

@@ -17,7 +17,7 @@ import torch
 from torch import nn
 
 from patchail.config import check_strides
-from patchail.networks import Encoder, mlp, scaled_first_conv, to_unit_range, trunk
+from patchail.networks import Encoder, mlp, orthogonal_init, scaled_first_conv, to_unit_range, trunk
 
 
 @dataclass(frozen=True)
@@ -84,10 +84,13 @@ class PatchDiscriminator(nn.Module):
     ``C`` is ``6 * frame_stack`` for ``(s, s')`` pairs stacked on channels (18 at frame stack 3)
     or ``3 * frame_stack`` for single observations. Pixels in ``[0, 255]`` are scaled to
     ``[-0.5, 0.5]``; :meth:`logits_from_scaled` takes already scaled input (gradient penalty).
+    ``init="orthogonal"`` gives every convolution orthogonal weights with the ReLU gain and zero
+    biases (the authors' code); ``"default"`` keeps PyTorch's.
     """
 
     def __init__(self, in_channels: int, kernel_size: int = 4, variant: str = "dmc",
-                 channels: tuple[int, int, int] = (32, 64, 128), strides: tuple[int, ...] | None = None) -> None:
+                 channels: tuple[int, int, int] = (32, 64, 128), strides: tuple[int, ...] | None = None,
+                 init: str = "default") -> None:
         super().__init__()
         self.in_channels = in_channels
         self.kernel_size = kernel_size
@@ -100,6 +103,10 @@ class PatchDiscriminator(nn.Module):
             if n < len(self.layers) - 1:
                 mods.append(nn.LeakyReLU(0.2))
         self.net = nn.Sequential(*mods)
+        if init == "orthogonal":
+            self.net.apply(orthogonal_init)
+        elif init != "default":
+            raise ValueError(f"init must be 'default' or 'orthogonal', got {init!r}")
         # NHWC: the layout in which oneDNN (AMX on CPU) and cuDNN run these 4x4 convolutions fastest in bf16
         self.to(memory_format=torch.channels_last)
 
@@ -152,9 +159,16 @@ class LatentDiscriminator(nn.Module):
         self.trunk = trunk(in_dim, feature_dim)
         self.head = mlp(feature_dim * self.n, hidden_dim, 1)
 
+    def features(self, x: torch.Tensor) -> torch.Tensor:
+        """The trunk's output ``(B, n * feature_dim)``: the input of :attr:`head`."""
+        return self.trunk(x.view(x.shape[0], self.n, self.in_dim)).flatten(1)
+
+    def head_logits(self, f: torch.Tensor) -> torch.Tensor:
+        """Logits ``(B,)`` of trunk features ``(B, n * feature_dim)``."""
+        return self.head(f).squeeze(-1)
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        parts = x.view(x.shape[0], self.n, self.in_dim)
-        return self.head(self.trunk(parts).flatten(1)).squeeze(-1)
+        return self.head_logits(self.features(x))
 
 
 class EncoderDiscriminator(nn.Module):
@@ -175,10 +189,17 @@ class EncoderDiscriminator(nn.Module):
         self.encoder = encoder if encoder is not None else Encoder(obs_channels, image_size, channels)
         self.latent = LatentDiscriminator(self.encoder.repr_dim, hidden_dim, feature_dim, pair)
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
+    def features(self, x: torch.Tensor) -> torch.Tensor:
+        """The latent trunk's output ``(B, n * feature_dim)`` of pixels ``(B, n * C, H, W)``."""
         b = x.shape[0]
         h = self.encoder(x.reshape(b * self.n, self.obs_channels, *x.shape[2:]))
-        return self.latent(h.view(b, -1))
+        return self.latent.features(h.view(b, -1))
+
+    def head_logits(self, f: torch.Tensor) -> torch.Tensor:
+        return self.latent.head_logits(f)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.head_logits(self.features(x))
 
     def logits_from_scaled(self, x: torch.Tensor) -> torch.Tensor:
         return self.forward((x + 0.5) * 255.0)

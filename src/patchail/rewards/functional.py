@@ -38,30 +38,33 @@ def gradient_penalty(discriminator, expert_x: torch.Tensor, agent_x: torch.Tenso
                      alpha: torch.Tensor | None = None, generator: torch.Generator | None = None,
                      one_sided: bool | None = None, form: str = "one-sided", output: str = "mean",
                      return_norm: bool = False):
-    """Gradient penalty on per-sample interpolates (Gulrajani et al.):
+    """Gradient penalty on interpolates ``x_hat = alpha * x_E + (1 - alpha) * x_pi``, one
+    ``alpha ~ U(0, 1)`` per sample. ``out(x)`` is the ``sum`` or the ``mean`` of a sample's patch
+    logits (``output``; a scalar output is its logit either way). Three forms:
 
-    ``coef * mean_i (||grad_x out(x_hat_i)||_2 - 1)^2`` (``form="two-sided"``), or with
-    ``max(0, ||.|| - 1)`` (``form="one-sided"``), where ``x_hat = alpha * x_E + (1 - alpha) * x_pi``
-    with one ``alpha ~ U(0, 1)`` per sample, and ``out`` is the ``sum`` or the ``mean`` of the
-    sample's patch logits (``output``; a scalar output is its logit either way). For a
-    :class:`PatchDiscriminator` the interpolation and gradient are in its network input space,
-    pixels scaled to ``[-0.5, 0.5]``; any other callable gets the inputs as given (features for a
-    latent discriminator). The norm is over the sample's whole input (``(C, H, W)`` for pixels).
+    * ``two-sided`` (Gulrajani et al.): ``coef * mean_i (||grad out(x_hat_i)||_2 - 1)^2``, the norm
+      over each sample's whole input;
+    * ``one-sided``: the same with ``max(0, ||.|| - 1)``;
+    * ``authors`` (the PatchAIL authors' code): the gradient ``g`` ``(B, C, H, W)`` of
+      ``sum_i out(x_hat_i)`` with respect to *raw* ``[0, 255]`` pixels, its row-major memory viewed
+      as ``C`` rows of ``B * H * W`` values (rows mix samples and channels), and
+      ``coef * sum_rows (||row||_2 - 1)^2 / (B * P^2)``, the divisor of a per-patch BCE summed over
+      patches. The raw-pixel gradient is the unit-range one divided by 255, so this penalty
+      barely acts: about 1e-3 at initialisation on the paper's geometry (docs/rewards.md).
+
+    For a :class:`PatchDiscriminator` the per-sample forms interpolate and differentiate in its
+    network input space, pixels scaled to ``[-0.5, 0.5]``, and ``authors`` in raw pixels; any other
+    callable gets the inputs as given (features for a latent discriminator).
 
     Args:
         discriminator: a :class:`PatchDiscriminator`, or a callable from inputs to logits
             ``(B, P, P)`` / ``(B,)``.
-        expert_x, agent_x: ``(B, ...)`` inputs of the same shape.
+        expert_x, agent_x: ``(B, ...)`` inputs of the same shape (``(B, C, H, W)`` for ``authors``).
         alpha: optional ``(B,)`` interpolation weights (for tests).
         one_sided: the older spelling of ``form`` (``True``: one-sided); wins where given.
         return_norm: also return the mean per-sample gradient norm (detached), for logging.
     Returns:
         scalar penalty (and the mean norm with ``return_norm``).
-
-    The paper gives the coefficient (10) but not how a patch output enters: the authors' code
-    penalises the gradient of the *sum*, two-sided (the ``paper`` preset). The mean gives each
-    patch a 1/P^2 share of the bound, so a patch and a scalar discriminator are treated alike,
-    and the one-sided form bounds the slope without forcing it (docs/rewards.md compares them).
     """
     from patchail.networks import to_unit_range
 
@@ -70,8 +73,12 @@ def gradient_penalty(discriminator, expert_x: torch.Tensor, agent_x: torch.Tenso
     if form not in GP_FORMS or output not in GP_OUTPUTS:
         raise ValueError(f"gradient penalty form must be one of {GP_FORMS} and output one of {GP_OUTPUTS}, "
                          f"got {form!r}, {output!r}")
-    forward = getattr(discriminator, "logits_from_scaled", None)
-    if forward is not None:
+    scaled_forward = getattr(discriminator, "logits_from_scaled", None)
+    if scaled_forward is not None and form == "authors":
+        forward = lambda x: scaled_forward(to_unit_range(x))  # noqa: E731  (raw pixels in, as the authors')
+        e, a = expert_x.float(), agent_x.float()
+    elif scaled_forward is not None:
+        forward = scaled_forward
         e, a = to_unit_range(expert_x), to_unit_range(agent_x)
     else:
         forward = discriminator
@@ -82,13 +89,26 @@ def gradient_penalty(discriminator, expert_x: torch.Tensor, agent_x: torch.Tenso
     alpha = alpha.view(-1, *([1] * (e.dim() - 1))).to(e.dtype)
     x_hat = (alpha * e + (1 - alpha) * a).requires_grad_(True)
 
-    def input_gradient_norms(x: torch.Tensor, create_graph: bool) -> torch.Tensor:
+    def input_gradient(x: torch.Tensor, create_graph: bool) -> tuple[torch.Tensor, int]:
+        """``d sum_i out(x_i) / dx`` (shaped like ``x``) and the number of logits per sample."""
         out = forward(x).float()
+        per_sample = out[0].numel() if out.dim() > 1 else 1
         if out.dim() > 1:
             out = out.flatten(1).sum(1) if output == "sum" else out.flatten(1).mean(1)  # (B,)
         (grad,) = torch.autograd.grad(out.sum(), x, create_graph=create_graph)
-        return grad.flatten(1).norm(2, dim=1)  # (B,)
+        return grad, per_sample
 
+    def input_gradient_norms(x: torch.Tensor, create_graph: bool) -> torch.Tensor:
+        return input_gradient(x, create_graph)[0].flatten(1).norm(2, dim=1)  # (B,)
+
+    if form == "authors":
+        if x_hat.dim() != 4:
+            raise ValueError(f"the authors' gradient penalty is for pixel inputs (B, C, H, W), got shape "
+                             f"{tuple(x_hat.shape)}")
+        grad, per_sample = input_gradient(x_hat, create_graph=True)
+        rows = grad.contiguous().view(grad.shape[1], -1)  # (C, B*H*W): the memory of (B, C, H, W)
+        penalty = coef * ((rows.norm(2, dim=1) - 1.0) ** 2).sum() / (x_hat.shape[0] * per_sample)
+        return (penalty, grad.detach().flatten(1).norm(2, dim=1).mean()) if return_norm else penalty
     if form == "one-sided" and x_hat.device.type == "cpu":
         # Only samples with a norm above 1 enter a one-sided penalty (the others add exactly 0,
         # with zero gradient), and samples do not interact. So find them first without the

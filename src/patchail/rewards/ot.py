@@ -3,14 +3,13 @@
 An agent trajectory ``x`` (``T`` embeddings) is matched to an expert trajectory ``y`` (``T_E``
 embeddings) by the entropic optimal-transport plan between their uniform distributions; each
 agent step's reward is minus its transport cost, ``r_t = -sum_j P_tj C_tj``. One function each:
-the cost, the plan (Sinkhorn iterations in the log domain, for small ``eps``), and the rewards
+the cost, the plan (Sinkhorn iterations of the POT library, as ROT's code), and the rewards
 against the closest of several expert trajectories.
 """
 
 from __future__ import annotations
 
-import math
-
+import ot
 import torch
 import torch.nn.functional as F
 
@@ -20,23 +19,21 @@ def cosine_cost(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
     return 1.0 - F.normalize(x.float(), dim=1) @ F.normalize(y.float(), dim=1).T
 
 
-def sinkhorn_plan(cost: torch.Tensor, eps: float = 0.05, iters: int = 100) -> torch.Tensor:
+def sinkhorn_plan(cost: torch.Tensor, eps: float = 0.01, iters: int = 100) -> torch.Tensor:
     """The entropic OT plan ``P`` ``(N, M)`` between uniform weights ``1/N`` and ``1/M`` for ``cost``:
-    ``argmin_P <P, C> - eps H(P)`` with ``P 1 = 1/N`` and ``P^T 1 = 1/M``, by ``iters`` Sinkhorn
-    updates of the dual potentials ``f``, ``g`` (log domain: stable for small ``eps``). The
-    column marginals are exact after the last update, the row marginals converge with ``iters``."""
+    ``argmin_P <P, C> - eps H(P)`` with ``P 1 = 1/N`` and ``P^T 1 = 1/M``, by at most ``iters``
+    Sinkhorn-Knopp iterations of the Python Optimal Transport library (``ot.sinkhorn``, its torch
+    backend: the plan is computed on ``cost``'s device, in float64 so that ``exp(-C / eps)``
+    does not underflow at ROT's ``eps = 0.01``). Like ROT, it takes the plan reached after
+    ``iters`` iterations whether or not POT calls it converged."""
     n, m = cost.shape
     c = cost.double()
-    like = {"dtype": c.dtype, "device": c.device}
-    log_a, log_b = torch.full((n,), -math.log(n), **like), torch.full((m,), -math.log(m), **like)
-    f, g = torch.zeros(n, **like), torch.zeros(m, **like)
-    for _ in range(iters):
-        f = eps * (log_a - torch.logsumexp((g[None, :] - c) / eps, dim=1))
-        g = eps * (log_b - torch.logsumexp((f[:, None] - c) / eps, dim=0))
-    return torch.exp((f[:, None] + g[None, :] - c) / eps).to(cost.dtype)
+    a = torch.full((n,), 1.0 / n, dtype=c.dtype, device=c.device)
+    b = torch.full((m,), 1.0 / m, dtype=c.dtype, device=c.device)
+    return ot.sinkhorn(a, b, c, eps, numItermax=iters, warn=False).to(cost.dtype)
 
 
-def ot_rewards(agent: torch.Tensor, experts: list[torch.Tensor], eps: float = 0.05,
+def ot_rewards(agent: torch.Tensor, experts: list[torch.Tensor], eps: float = 0.01,
                iters: int = 100) -> tuple[torch.Tensor, int]:
     """Per-step rewards ``(T,)`` of an agent trajectory's embeddings ``(T, D)``: ``-sum_j P_tj C_tj``
     against the expert trajectory (of ``experts``, each ``(T_E, D)``) whose total transport cost
