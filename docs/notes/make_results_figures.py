@@ -163,7 +163,7 @@ def penalty_forms() -> None:
         two = read(f"patchail_cpu_cartpole_swingup_gp_two-sided_sum_seed{seed}_eval.csv")
         curve(curves, one["frame"], one, f"one-sided, mean (cpu preset), seed {seed}",
               ("tab:blue", "tab:cyan")[shade], band=False)
-        curve(curves, two["frame"], two, f"two-sided, sum (paper's form), seed {seed}",
+        curve(curves, two["frame"], two, f"two-sided, sum, seed {seed}",
               ("tab:red", "tab:pink")[shade], "s", band=False)
         t1 = read(f"patchail_cpu_cartpole_swingup_pose_w8_200k_seed{seed}_train.csv")
         t2 = read(f"patchail_cpu_cartpole_swingup_gp_two-sided_sum_seed{seed}_train.csv")
