@@ -83,7 +83,7 @@ def atari_steps_per_s(task: str, steps: int) -> float:
 
 def update_ms(preset: str, bs: int, precision: str, reps: int) -> float:
     from patchail.agents import DrQV2Agent
-    from patchail.config import make_config
+    from patchail.agents import make_config
 
     cfg = make_config(preset, batch_size=bs, precision=precision)
     agent = DrQV2Agent((3 * cfg.frame_stack, cfg.image_size, cfg.image_size), 6, cfg)
@@ -95,7 +95,7 @@ def state_update_ms(fused: bool, reps: int, task: str = "walker_walk") -> float:
     """One DDPG update of a state expert (``state-expert`` preset) on one thread, with the fused
     Adam the agents use or with torch's default per-tensor loop."""
     from patchail.agents import DrQV2Agent
-    from patchail.config import make_config
+    from patchail.agents import make_config
     from patchail.experts.policy import state_dim
 
     threads = torch.get_num_threads()
@@ -127,7 +127,7 @@ def patchail_update_ms(preset: str, bs: int, precision: str, reps: int, method: 
     """One full imitation update: discriminator step with gradient penalty, relabelling of the
     batch's n-step pairs by the updated discriminator, critic and actor steps."""
     from patchail.agents import make_agent
-    from patchail.config import make_config
+    from patchail.agents import make_config
 
     cfg = make_config(preset, method=method, batch_size=bs, precision=precision, device="cpu", **kw)
     agent = make_agent((3 * cfg.frame_stack, cfg.image_size, cfg.image_size), 6, cfg)
@@ -139,7 +139,7 @@ def patchail_update_ms(preset: str, bs: int, precision: str, reps: int, method: 
 def patchail_update_parts_ms(preset: str, precision: str, reps: int) -> dict[str, float]:
     """Where one imitation update's time goes: its three steps timed alone on the same batch."""
     from patchail.agents import make_agent
-    from patchail.config import make_config
+    from patchail.agents import make_config
 
     cfg = make_config(preset, method="patchail", precision=precision, device="cpu")
     agent = make_agent((3 * cfg.frame_stack, cfg.image_size, cfg.image_size), 6, cfg)
@@ -258,7 +258,7 @@ def main() -> None:
                 put(f"PatchAIL update ms, paper nets (84px, disc 32/64/128), batch {bs}, {precision}",
                     pupd[bs, precision])
             put(f"PatchAIL bf16 / fp32 update time, batch {bs}", pupd[bs, "bf16"] / pupd[bs, "fp32"], "{:.2f}x")
-        from patchail.config import make_config
+        from patchail.agents import make_config
 
         for method in ("patchail", "patchail-w", "shared-enc", "indep-enc"):
             size = make_config("cpu", method=method).image_size

@@ -37,7 +37,7 @@ import torch
 sys.path.insert(0, {here!r})
 from bench import imitation_batches, random_replay_batch, timeit
 from patchail.agents import DrQV2Agent, make_agent
-from patchail.config import make_config
+from patchail.agents import make_config
 from patchail.hardware import keep_freed_memory
 if {keep}:
     assert keep_freed_memory()
@@ -70,7 +70,7 @@ def update_times(keep: bool, threads: int, reps: int) -> dict[str, float]:
 def replay_sample_ms(reps: int) -> tuple[float, float, int]:
     """A cpu-preset PatchAIL replay batch (128 transitions with pairs): ms to assemble it, ms of
     the two stack gathers the views replace, and the image size."""
-    from patchail.config import make_config
+    from patchail.agents import make_config
     from patchail.data import ReplayBuffer
 
     cfg = make_config("cpu", method="patchail")

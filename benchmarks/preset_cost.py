@@ -37,7 +37,7 @@ VARIANTS = [
 def imitation_update(overrides: dict):
     """A timed closure: one PatchAIL update of the cpu preset (pose discriminator), in fp32."""
     from patchail.agents import make_agent
-    from patchail.config import make_config
+    from patchail.agents import make_config
 
     cfg = make_config("cpu", method="patchail", precision="fp32", device="cpu", **overrides)
     agent = make_agent((3 * cfg.frame_stack, cfg.image_size, cfg.image_size), 1, cfg)
@@ -53,7 +53,7 @@ def updates_in_budget(cfg) -> int:
 def drqv2_update(overrides: dict):
     """A timed closure: one DrQ-v2 update of the cpu preset, in fp32."""
     from patchail.agents import DrQV2Agent
-    from patchail.config import make_config
+    from patchail.agents import make_config
 
     cfg = make_config("cpu", precision="fp32", device="cpu", **overrides)
     shape = (3 * cfg.frame_stack, cfg.image_size, cfg.image_size)

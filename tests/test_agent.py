@@ -6,7 +6,8 @@ import torch
 import torch.nn.functional as F
 
 from patchail.agents import DrQV2Agent, sample_clipped
-from patchail.config import make_config, parse_schedule
+from patchail.agents import make_config
+from patchail.config import parse_schedule
 from patchail.data import random_replay_batch
 from patchail.networks import Encoder, random_shift, scaled_first_conv, to_unit_range
 

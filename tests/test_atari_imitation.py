@@ -16,7 +16,7 @@ import pytest
 import torch
 
 from patchail.agents import IMITATION_METHODS, make_agent
-from patchail.config import make_config
+from patchail.agents import make_config
 from patchail.demos import DemoFormatError, demo_replay, load_demos, save_demos
 from patchail.demos.atari import AtariReplayMismatchWarning, frame_hash, record_atari_demos, replay_atari_frames
 from patchail.envs.atari import AtariEnv

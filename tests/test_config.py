@@ -1,6 +1,7 @@
 import pytest
 
-from patchail.config import PRESETS, ConfigError, coerce, make_config
+from patchail.agents import make_config
+from patchail.config import PRESETS, ConfigError, coerce
 
 
 @pytest.mark.parametrize("preset", sorted(PRESETS))

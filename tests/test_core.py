@@ -16,7 +16,8 @@ import torch
 import patchail
 from patchail.agents import IMITATION_METHODS, METHODS, ImitationAgent, PatchAIL, make_agent, methods_where
 from patchail.cli import build_parser
-from patchail.config import Config, ConfigError, grids, literal_choices, make_config, train_flags
+from patchail.agents import make_config
+from patchail.config import Config, ConfigError, grids, literal_choices, train_flags
 from patchail.data import ImitationBatch, random_replay_batch
 from patchail.errors import PatchailError
 from patchail.io import CSVLog, atomic_write_bytes, atomic_write_json, read_csv
@@ -85,7 +86,8 @@ def test_method_config_defaults_layer_from_general_to_specific():
     assert (cpu_b.sim_lambda, cpu_b.reward_scale) == (0.5, 0.5)
     cpu_bc = make_config("cpu", method="bc")
     assert (cpu_bc.update_every_steps, cpu_bc.frames, cpu_bc.disc_pair) == (2, 200_000, True)
-    # every imitation method shares the cpu budget; ROT keeps DrQ-v2's exploration schedule
+    # every imitation method shares the cpu budget; ROT's config keeps DrQ-v2's std_schedule (its
+    # learner explores with rot_std_schedule instead)
     cpu_rot = make_config("cpu", method="rot")
     assert (cpu_rot.frames, cpu_rot.std_schedule, cpu_rot.exploration_steps) == (200_000, "linear(1.0,0.1,5000)", 0)
     assert make_config("paper", method="shared-enc").frames == 1_000_000  # only the cpu preset changes it
@@ -193,6 +195,60 @@ def test_no_package_imports_one_that_imports_it_back():
     cycles = sorted(f"{a} <-> {b}" for a in graph for b in graph[a] if reaches(b, a))
     assert not cycles, cycles
     assert _module_imports(SRC / "io.py") == _module_imports(SRC / "errors.py") == set()
+
+
+def _import_graph() -> dict[str, set[str]]:
+    """Module -> the patchail modules it imports, every ``import`` statement counted (inside
+    functions too); ``from a.b import c`` counts module ``a.b.c`` where it is one, else ``a.b``."""
+    modules = {}
+    for path in SRC.rglob("*.py"):
+        parts = ("patchail", *path.relative_to(SRC).with_suffix("").parts)
+        modules[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = path
+
+    def owner(name: str) -> str | None:
+        while name and name not in modules:
+            name = name.rpartition(".")[0]
+        return name or None
+
+    graph = {}
+    for name, path in modules.items():
+        deps = set()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                deps |= {owner(a.name) for a in node.names if a.name.startswith("patchail")}
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and (node.module or "").startswith("patchail"):
+                deps |= {f"{node.module}.{a.name}" if f"{node.module}.{a.name}" in modules else owner(node.module)
+                         for a in node.names}
+        graph[name] = deps - {None, name}
+    return graph
+
+
+def test_no_import_circle_among_modules_counting_imports_inside_functions():
+    graph = _import_graph()
+    assert {"patchail.config", "patchail.domains", "patchail.agents.registry"} <= set(graph)
+
+    def path_back(start: str) -> list[str] | None:
+        stack, seen = [(start, [start])], set()
+        while stack:
+            node, path = stack.pop()
+            for nxt in graph[node]:
+                if nxt == start:
+                    return path + [start]
+                if nxt not in seen:
+                    seen.add(nxt)
+                    stack.append((nxt, path + [nxt]))
+        return None
+
+    circles = [" -> ".join(p) for m in sorted(graph) if (p := path_back(m))]
+    assert not circles, circles[0]
+    # the configuration layer reaches nothing above it
+    assert graph["patchail.config"] <= {"patchail.domains", "patchail.errors", "patchail.options", "patchail.hardware"}
+    assert graph["patchail.domains"] <= {"patchail.errors", "patchail.tasks", "patchail.envs.dmc", "patchail.envs.atari"}
+
+
+def test_only_the_domain_registry_tells_atari_tasks_apart():
+    users = [path for path in SRC.rglob("*.py") if "is_atari_task" in path.read_text()]
+    assert users == [SRC / "domains.py"]
 
 
 NO_GL = """

@@ -10,7 +10,7 @@ import pytest
 
 from patchail.demos import (DemoFormatError, Demos, RendererMismatchWarning, check_renderer, demo_replay,
                             load_demos, record_demos, save_demos)
-from patchail.config import is_atari_task
+from patchail.domains import is_atari_task
 from patchail.demos.bundled import bundled_demos_path
 from patchail.envs import make_env
 from patchail.envs.dmc import DEFAULT_CAMERA, PAPER_TASKS, split_task
@@ -207,7 +207,7 @@ def test_a_pixel_drqv2_run_is_an_expert(tmp_path, cli_here):
     import torch
 
     from patchail.agents import DrQV2Agent
-    from patchail.config import config_from_dict
+    from patchail.agents import config_from_dict
     from patchail.envs import make_env
 
     cli = [sys.executable, "-m", "patchail.cli"]

@@ -10,7 +10,7 @@ import torch
 
 from patchail.agents import make_agent
 from patchail.agents.dqn import DuelingDQNAgent, double_dqn_target, dueling_q
-from patchail.config import make_config
+from patchail.agents import make_config
 from patchail.data import random_replay_batch
 
 PATCHAIL = [sys.executable, "-m", "patchail.cli"]

@@ -276,7 +276,7 @@ def test_ray_backend_runs_a_tiny_sweep(tmp_path):
 
 def test_pair_grid_is_the_papers_ablation_on_the_cpu_preset():
     """cpu's patch methods default to the newest frame only; the grid's runs see whole stacks."""
-    from patchail.config import make_config
+    from patchail.agents import make_config
 
     configs = [make_config("cpu", method="patchail", **o) for o in GRIDS["pair"]]
     assert [(c.disc_pair, c.disc_frames) for c in configs] == [(True, 0), (False, 0)]
@@ -286,7 +286,7 @@ def test_pair_grid_is_the_papers_ablation_on_the_cpu_preset():
 
 def _fake_run(root, method, seed, sims, task="cartpole_swingup"):
     """A run directory as `patchail train` leaves it, written by hand: config, eval and train CSVs."""
-    from patchail.config import make_config
+    from patchail.agents import make_config
     from patchail.io import atomic_write_json, write_csv
 
     run = root / task / method / f"seed{seed}"

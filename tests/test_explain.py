@@ -131,7 +131,7 @@ def test_explain_errors_are_one_line(patch_run, tmp_path, cli_here):
 
 
 def test_encoder_baseline_gets_attention_and_gradcam(tmp_path):
-    from patchail.config import make_config
+    from patchail.agents import make_config
     from patchail.explain import explain_run
     from patchail.training import ImitationTrainer
 
@@ -167,7 +167,7 @@ def test_patch_gradcam_labels_are_complementary(patch_run):
 def test_comparison_figure_of_several_runs(patch_run, tmp_path, cli_here):
     from PIL import Image
 
-    from patchail.config import make_config
+    from patchail.agents import make_config
     from patchail.training import ImitationTrainer
 
     cfg = make_config("smoke", method="indep-enc", frames=400, exploration_steps=100, eval_every_frames=400)

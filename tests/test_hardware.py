@@ -10,7 +10,7 @@ import pytest
 
 import patchail.hardware as hw
 from patchail.cli import default_preset, run_header
-from patchail.config import make_config
+from patchail.agents import make_config
 from patchail.experiments.sweep import SweepError, default_workers, plan_lines, plan_sweep, resources, run_sweep
 
 PATCHAIL = [sys.executable, "-m", "patchail.cli"]

@@ -14,7 +14,8 @@ import pytest
 import torch
 
 from patchail.agents import IMITATION_METHODS, make_agent, method_class
-from patchail.config import ConfigError, make_config
+from patchail.agents import make_config
+from patchail.config import ConfigError
 from patchail.data import ImitationBatch, ReplayBatch, random_replay_batch
 from patchail.rewards import aggregate_patch_rewards, patch_similarity, patchail_b_reward, patchail_w_reward
 from patchail.training import load_checkpoint

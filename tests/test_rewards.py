@@ -55,7 +55,7 @@ def test_disc_strides_replace_the_domains_strides():
 
 def test_patch_methods_build_the_configured_discriminator():
     from patchail.agents import make_agent
-    from patchail.config import make_config
+    from patchail.agents import make_config
 
     cfg = make_config("smoke", method="patchail", disc_strides="2,2,1,1")
     agent = make_agent((9, cfg.image_size, cfg.image_size), 1, cfg)

@@ -14,7 +14,7 @@ import torch
 
 from patchail.agents import ROT, make_agent
 from patchail.agents.learner import bc_actor_term
-from patchail.config import make_config
+from patchail.agents import make_config
 from patchail.data import random_replay_batch
 from patchail.rewards import cosine_cost, ot_rewards, sinkhorn_plan
 from patchail.training import load_checkpoint

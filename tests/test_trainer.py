@@ -1,5 +1,6 @@
 """Real short runs of the trainer through the command line, in separate processes."""
 
+import contextlib
 import csv
 import json
 import os
@@ -12,7 +13,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from patchail.config import make_config
+from patchail.agents import make_config
 from patchail.training import RunDirError, Trainer, load_checkpoint
 
 PATCHAIL = [sys.executable, "-m", "patchail.cli"]
@@ -96,6 +97,27 @@ def test_resume_after_sigkill_matches_uninterrupted(finished_run, tmp_path):
     ta, tb = read_csv(finished_run / "train.csv"), read_csv(out / "train.csv")
     assert [{k: v for k, v in r.items() if k not in timing} for r in ta] == \
         [{k: v for k, v in r.items() if k not in timing} for r in tb]
+
+
+def test_a_run_killed_before_its_first_checkpoint_starts_over_without_repeated_rows(finished_run, tmp_path):
+    out = tmp_path / "c"
+    cmd = PATCHAIL + ["rl", "--task", "cartpole_swingup", "--preset", "smoke", "--frames", "2000",
+                      "--out", str(out), "--no-progress"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 300
+    # killed once the frame-0 evaluation and a train.csv row are written, before the first checkpoint
+    while not ((out / "eval.csv").exists() and (out / "train.csv").exists() and len(read_csv(out / "train.csv")) >= 1):
+        assert proc.poll() is None and time.time() < deadline, "run ended before it could be killed"
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGKILL)
+    assert proc.wait() == -signal.SIGKILL
+    assert not (out / "checkpoint.pt").exists() and [r["frame"] for r in read_csv(out / "eval.csv")] == ["0"]
+    rl(out, "--frames", "2000")
+    a, b = read_csv(finished_run / "eval.csv"), read_csv(out / "eval.csv")
+    assert [r["frame"] for r in b] == ["0", "1000", "2000"]  # the frame-0 row once
+    assert [r["return"] for r in a] == [r["return"] for r in b]
+    ta, tb = read_csv(finished_run / "train.csv"), read_csv(out / "train.csv")
+    assert [r["frame"] for r in ta] == [r["frame"] for r in tb]  # no train.csv row twice
 
 
 def test_other_config_in_same_out_is_refused(finished_run, cli_here):
@@ -236,3 +258,66 @@ def test_stop_return_is_refused_for_imitation():
 
     with pytest.raises(ConfigError, match="'stop_return' is for rl runs only"):
         make_config("smoke", method="patchail", stop_return=100.0)
+
+
+# ---------------------------------------------------------------------- the run directory's faults
+@contextlib.contextmanager
+def small_filesystem(path: Path, size: str, read_only: bool = False):
+    """A tmpfs of ``size`` mounted at ``path`` (root only: the tests run as root in CI), optionally
+    read-only; the test is skipped where no filesystem can be mounted."""
+    path.mkdir(parents=True, exist_ok=True)
+    opts = f"size={size}" + (",ro" if read_only else "")
+    if os.geteuid() != 0 or subprocess.run(["mount", "-t", "tmpfs", "-o", opts, "tmpfs", str(path)],
+                                           capture_output=True).returncode != 0:
+        pytest.skip("cannot mount a small filesystem here (needs root)")
+    try:
+        yield path
+    finally:
+        subprocess.run(["umount", "-l", str(path)], capture_output=True)
+
+
+def test_every_run_writes_its_status(finished_run):
+    status = json.loads((finished_run / "status.json").read_text())
+    assert (status["state"], status["frame"]) == ("done", 2000)
+    from patchail.experiments.sweep import run_status
+
+    assert run_status(finished_run) == "finished"  # a plain `patchail rl` run, not only a sweep's
+
+
+def test_the_last_two_checkpoints_are_kept_and_a_corrupt_newest_falls_back(finished_run, tmp_path):
+    import shutil
+
+    out = tmp_path / "d"
+    shutil.copytree(finished_run, out)
+    newest, before = load_checkpoint(out / "checkpoint.pt"), load_checkpoint(out / "checkpoint.prev.pt")
+    assert (newest["counters"]["frame"], before["counters"]["frame"]) == (2000, 1000)
+    (out / "checkpoint.pt").write_bytes(b"not a checkpoint")
+    proc = rl(out, "--frames", "2000")
+    fallback = [line for line in proc.stderr.splitlines() if "resuming from the checkpoint before it" in line]
+    assert len(fallback) == 1 and "checkpoint.prev.pt (frame 1000)" in fallback[0] and "Traceback" not in proc.stderr
+    # the run continued from frame 1000, exactly as it had gone on the first time
+    assert [r["return"] for r in read_csv(out / "eval.csv")] == [r["return"] for r in read_csv(finished_run / "eval.csv")]
+    assert load_checkpoint(out / "checkpoint.pt")["counters"]["frame"] == 2000
+
+
+def test_a_read_only_out_is_one_line_with_the_path_and_the_errno(tmp_path, cli_here):
+    with small_filesystem(tmp_path / "ro", "1M", read_only=True) as ro:
+        code, _, err = cli_here("rl", "--task", "cartpole_swingup", "--preset", "smoke", "--out", ro / "run",
+                                "--no-progress")
+    assert code == 2 and len(err.strip().splitlines()) == 1, err
+    assert str(ro / "run") in err and "EROFS" in err and "Traceback" not in err
+
+
+def test_a_full_disk_during_a_checkpoint_is_one_line_and_keeps_the_old_checkpoint(tmp_path):
+    from patchail.rundir import RunDir, RunDirError
+
+    with small_filesystem(tmp_path / "full", "2M") as full:
+        rundir = RunDir(full / "run")
+        rundir.path.mkdir()
+        rundir.save_checkpoint({"counters": {"frame": 1000}, "w": torch.zeros(10)})
+        (full / "filler").write_bytes(b"\0" * (2 * 1024 * 1024 - 200 * 1024))  # about 200 KB left
+        with pytest.raises(RunDirError, match="ENOSPC") as err:
+            rundir.save_checkpoint({"counters": {"frame": 2000}, "w": torch.zeros(100_000)})  # 400 KB
+        assert "\n" not in str(err.value) and str(rundir.checkpoint) in str(err.value)
+        assert load_checkpoint(rundir.checkpoint)["counters"]["frame"] == 1000  # nothing lost
+        assert not any(p.name.endswith((".new", ".tmp")) for p in rundir.path.iterdir())

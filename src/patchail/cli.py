@@ -13,8 +13,9 @@ import os
 import sys
 from pathlib import Path
 
-from patchail.config import (PRESETS, ConfigError, coerce, field_docs, field_types, is_atari_task, literal_choices,
-                             make_config, train_flags)
+from patchail.agents.registry import make_config, make_config_with_sources
+from patchail.config import PRESETS, ConfigError, coerce, field_docs, field_types, literal_choices, train_flags
+from patchail.domains import domain_of, task_list
 from patchail.errors import PatchailError
 
 
@@ -40,7 +41,7 @@ def default_preset() -> str:
 
 
 def _add_run_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--task", required=True, help="dm_control task, e.g. cartpole_swingup")
+    p.add_argument("--task", required=True, help=f"task: {task_list()}")
     p.add_argument("--preset", choices=sorted(PRESETS),
                    help="hyperparameter preset (default: paper with a CUDA GPU, else cpu)")
     p.add_argument("--frames", type=int, help="total environment frames (physics control steps)")
@@ -73,15 +74,9 @@ def _config_from_args(args, **flag_overrides) -> "Config":  # noqa: F821
 
 def cpu_preset_note(cfg) -> str:
     """The header line of a ``cpu``-preset run: what the preset changes in this run's method."""
-    if is_atari_task(cfg.task):
-        changes = [f"batch {cfg.batch_size}", f"an update every {cfg.update_every_steps} agent steps",
-                   f"{cfg.frames:,} frames"]
-    else:
-        from patchail.agents.registry import is_imitation
+    from patchail.agents.registry import is_imitation
 
-        pose = is_imitation(cfg.method) and not cfg.disc_pair and cfg.disc_frames == 1  # the cpu patch methods'
-        changes = (["the pose discriminator"] if pose else []) + [
-            "smaller networks", f"{cfg.image_size} px images", f"action repeat {cfg.action_repeat}"]
+    changes = domain_of(cfg.task).cpu_note(cfg, is_imitation(cfg.method))
     return f"the cpu preset changes the method to fit 2 CPU cores ({', '.join(changes)}); see docs/presets.md"
 
 
@@ -227,10 +222,20 @@ def cmd_report(args) -> int:
 
 
 def cmd_config(args) -> int:
-    cfg = make_config(args.preset, method=args.method, task=args.task, **_parse_sets(args.set))
+    cfg, sources = make_config_with_sources(args.preset, method=args.method, task=args.task, **_parse_sets(args.set))
+    from patchail.config import TASK_PRESET_CHANGES, task_preset_changes
+
+    row = task_preset_changes(args.preset, cfg.task)
+    if row:
+        print(f"# the {args.preset} preset's changes for {cfg.task} (config.TASK_PRESET_CHANGES; docs/presets.md): "
+              + ", ".join(f"{k}={v!r}" for k, v in row.items()))
+    elif TASK_PRESET_CHANGES.get(args.preset):
+        print(f"# the {args.preset} preset has no changes for {cfg.task} (its table has "
+              f"{', '.join(TASK_PRESET_CHANGES[args.preset])})")
     docs = field_docs()
     for key, value in cfg.to_dict().items():
-        print(f"{key:24s} {value!r:28s} {docs[key]}")
+        why = f"[{sources[key]}] " if args.why else ""
+        print(f"{key:24s} {value!r:28s} {why}{docs[key]}")
     return 0
 
 
@@ -267,13 +272,12 @@ def _atari_expert(args, out: Path) -> int:
 
 
 def cmd_expert(args) -> int:
-    from patchail.config import is_atari_task
     from patchail.envs import check_task
     from patchail.experts import write_expert_spec
 
     check_task(args.task)
     out = args.out or Path("runs") / "experts" / args.task
-    if is_atari_task(args.task):
+    if "planner" in domain_of(args.task).expert_kinds:
         return _atari_expert(args, out)
     kind = args.kind or ("scripted" if args.task == "cartpole_swingup" else "state")
     trainer = None
@@ -308,7 +312,6 @@ def cmd_expert(args) -> int:
 
 
 def cmd_demos_record(args) -> int:
-    from patchail.config import is_atari_task
     from patchail.demos import record_demos, save_demos
     from patchail.envs import check_task
     from patchail.experts import expert_factory
@@ -319,7 +322,7 @@ def cmd_demos_record(args) -> int:
     def progress(ep: int, ret: float, seconds: float) -> None:
         print(f"episode {ep + 1}/{args.episodes}: return {ret:.1f} ({seconds:.1f} s)", file=sys.stderr)
 
-    if is_atari_task(args.task):
+    if domain_of(args.task).demo_kind == "actions":
         from patchail.demos.atari import record_atari_demos
 
         # written after every episode; run again with the same --out to continue an interrupted recording
@@ -335,12 +338,11 @@ def cmd_demos_record(args) -> int:
 
 def cmd_demos_import(args) -> int:
     from patchail.demos import save_demos
-    from patchail.config import is_atari_task
     from patchail.demos.legacy import import_atari_pickle, import_legacy_pickle
     from patchail.envs import check_task
 
     check_task(args.task)
-    if is_atari_task(args.task):
+    if domain_of(args.task).demo_kind == "actions":
         demos = import_atari_pickle(args.file, args.task)
     else:
         demos = import_legacy_pickle(args.file, args.task, action_repeat=args.action_repeat)
@@ -499,6 +501,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--method", default="rl", help="show the config `patchail train --method M` resolves to")
     p.add_argument("--task", help="the task (an Atari game changes the preset; default: the preset's task)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a config key")
+    p.add_argument("--why", action="store_true",
+                   help="name, per key, the layer that set its value: default, preset, domain, method, task or "
+                        "explicit (--set)")
     p.set_defaults(func=cmd_config)
     return parser
 

@@ -13,6 +13,7 @@ import typing
 from dataclasses import dataclass, field, fields
 from typing import Any
 
+from patchail.domains import domain_of
 from patchail.errors import PatchailError
 from patchail.options import (Aggregation, BCActorLoss, DiscAugmentation, DiscInit, GPForm, GPInput, GPOutput, ObsType,
                               Precision, QFilter, RewardKind, SimilarityMode, choices)
@@ -41,7 +42,7 @@ class Config:
     """Hyperparameters of a run: the DrQ-v2 learner, and the imitation fields used by ``patchail train``."""
 
     # --- environment
-    task: str = _f("cartpole_swingup", "dm_control task, `domain_task`")
+    task: str = _f("cartpole_swingup", "task: a dm_control `domain_task` or an Atari game (patchail.domains)")
     action_repeat: int = _f(2, "physics control steps per agent step")
     frame_stack: int = _f(3, "frames stacked into one observation")
     image_size: int = _f(84, "rendered image height = width, pixels")
@@ -80,6 +81,8 @@ class Config:
     aug_pad: int = _f(4, "random-shift padding, pixels (0 disables)")
     # --- imitation (patchail train; ignored by patchail rl)
     method: str = _f(RL, "rl (true reward), or an imitation method (`patchail train --method`)", flag="method")
+    learner: str = _f("", "base learner: empty for the task domain's (drqv2 on DMC, dqn on Atari), or a name of "
+                          "agents.learners.LEARNERS")
     demos: str = _f("", "demonstration file (empty: the bundled demos of the task)", flag="demos")
     episodes: int = _f(0, "use only the first K demo trajectories (0: all)", flag="episodes", grid="demos",
                        grid_values=(10, 5, 1))
@@ -157,6 +160,8 @@ class Config:
 
     # ------------------------------------------------------------------
     def validate(self) -> "Config":
+        """Check every field on its own and against the task's domain (a :class:`ConfigError`
+        naming the key); the method's checks are :func:`patchail.agents.registry.check_config`'s."""
         positive = ["action_repeat", "frame_stack", "image_size", "frames", "replay_capacity", "nstep",
                     "batch_size", "feature_dim", "hidden_dim", "encoder_channels", "update_every_steps",
                     "eval_every_frames", "log_every_frames", "checkpoint_every_frames", "lr",
@@ -176,10 +181,11 @@ class Config:
         encoder_strides = self._parsed_strides("encoder_strides")
         if self.disc_strides:
             self._parsed_strides("disc_strides")
-        if is_atari_task(self.task):
+        domain = domain_of(self.task)
+        if not domain.encoder_strides_apply:
             if encoder_strides != (2, 1, 1, 1):
-                raise ConfigError(f"config key 'encoder_strides' is for the DrQ-v2 encoder; Atari runs use the "
-                                  f"Nature-CNN, got {self.encoder_strides!r} for task {self.task!r}")
+                raise ConfigError(f"config key 'encoder_strides' is for the DrQ-v2 encoder; {domain.title} runs use "
+                                  f"their learner's own, got {self.encoder_strides!r} for task {self.task!r}")
         elif self.obs_type == "pixels" and self.image_size < smallest_encoder_input(encoder_strides):
             raise ConfigError(f"config key 'image_size' must be >= {smallest_encoder_input(encoder_strides)} for the "
                               f"pixel encoder with encoder_strides {self.encoder_strides}, got {self.image_size}")
@@ -193,7 +199,9 @@ class Config:
         self._validate_choices()
         if not re.fullmatch(r"(auto|cpu|cuda(:\d+)?)", self.device):
             raise ConfigError(f"config key 'device' must be cpu, cuda[:N] or auto, got {self.device!r}")
-        self._validate_method()
+        if not 0 <= self.disc_frames <= self.frame_stack:
+            raise ConfigError(f"config key 'disc_frames' must be in 0..frame_stack ({self.frame_stack}), "
+                              f"got {self.disc_frames}")
         for key in ("std_schedule", "rot_std_schedule"):
             if key == "std_schedule" or self.rot_std_schedule:
                 try:
@@ -212,49 +220,6 @@ class Config:
         for key, allowed in literal_choices().items():
             if getattr(self, key) not in allowed:
                 raise ConfigError(f"config key {key!r} must be one of {', '.join(allowed)}, got {getattr(self, key)!r}")
-
-    def _validate_method(self) -> None:
-        # the registry is asked at call time: its method classes import this module
-        from patchail.agents.registry import check_method, is_imitation, method_class
-
-        check_method(self.method)
-        if not is_imitation(self.method):
-            return
-        method = method_class(self.method)
-        if self.stop_return > 0:
-            raise ConfigError(f"config key 'stop_return' is for rl runs only: {self.method} may not use the true "
-                              "reward, not even to decide when to stop")
-        if not 0 <= self.disc_frames <= self.frame_stack:
-            raise ConfigError(f"config key 'disc_frames' must be in 0..frame_stack ({self.frame_stack}), "
-                              f"got {self.disc_frames}")
-        if self.disc_frames and not method.has_patches:
-            raise ConfigError(f"config key 'disc_frames' is for the patch methods; {self.method} judges whole "
-                              "observations through an encoder")
-        if self.obs_type != "pixels":
-            raise ConfigError(f"config key 'obs_type' must be pixels for imitation (method {self.method!r})")
-        if self.gp_form == "authors" and not method.has_patches:
-            raise ConfigError(f"config key 'gp_form': the authors' form views a pixel gradient as one row per "
-                              f"channel, for the patch methods; {self.method} uses two-sided or one-sided")
-        if self.gp_input == "trunk" and not method.judges_features:
-            raise ConfigError(f"config key 'gp_input': 'trunk' is for the encoder baselines; {self.method} has no "
-                              "trunk in its discriminator")
-        mixed = [key for key, used in (("bc_actor_loss", self.bc_weight > 0), ("rot_actor_loss", method.q_filtered_bc))
-                 if used and getattr(self, key) == "mixed-logprob"]
-        if mixed and is_atari_task(self.task):
-            raise ConfigError(f"config key {mixed[0]!r}: mixed-logprob is the log-likelihood of a Gaussian policy; "
-                              f"the Atari learner (task {self.task!r}) uses added-mse")
-        if method.has_patches:
-            from patchail.agents.learners import patch_strides, patch_variant
-            from patchail.rewards.discriminators import conv_geometry, patch_layers
-
-            layers = patch_layers(self.disc_kernel_size, patch_variant(self), patch_strides(self))
-            try:
-                conv_geometry(layers, self.image_size)
-            except ValueError:
-                raise ConfigError(f"config key 'image_size' ({self.image_size}) is too small for the patch "
-                                  f"discriminator of kernel {self.disc_kernel_size} and strides "
-                                  f"{','.join(str(layer.stride) for layer in layers)} (disc_kernel_size, "
-                                  "disc_strides)") from None
 
     def resolved(self) -> "Config":
         """This config with its ``auto`` values decided by the hardware (:mod:`patchail.hardware`):
@@ -460,36 +425,6 @@ def _state_expert() -> Config:
 
 PRESETS = {"paper": _paper, "cpu": _cpu, "smoke": _smoke, "state-expert": _state_expert}
 
-#: The paper's Atari games; any other ale-py game is ``atari/<Game>``.
-ATARI_TASKS = ("freeway", "boxing", "pong", "krull")
-
-
-def is_atari_task(task: str) -> bool:
-    return task in ATARI_TASKS or task.startswith("atari/")
-
-
-#: How each preset changes for an Atari task (Dueling DQN; docs/presets.md): 4 grayscale frames
-#: of 84 px, 4 emulator frames per agent step, the authors' Atari configuration in ``paper``.
-ATARI_PRESET_CHANGES: dict[str, dict[str, Any]] = {
-    "paper": {"frame_stack": 4, "action_repeat": 4, "image_size": 84, "fast_render": False, "frames": 10_000_000,
-              "replay_capacity": 1_000_000, "batch_size": 256, "disc_batch_size": 128, "hidden_dim": 256,
-              "lr": 1e-4, "disc_lr": 1e-4, "critic_tau": 0.01, "update_every_steps": 2, "nstep": 3,
-              "std_schedule": "linear(1.0,0.01,250000)", "exploration_steps": 5_000,
-              "eval_every_frames": 40_000, "eval_episodes": 10, "gp_form": "two-sided", "gp_output": "sum",
-              "reward_clip": 10.0},
-    "cpu": {"frame_stack": 4, "action_repeat": 4, "image_size": 84, "fast_render": False, "frames": 400_000,
-            "encoder_strides": "2,1,1,1",  # the DMC encoder's; the Nature-CNN has its own
-            "replay_capacity": 100_000, "batch_size": 32, "disc_batch_size": 32, "hidden_dim": 256,
-            "lr": 1e-4, "disc_lr": 1e-4, "update_every_steps": 4, "std_schedule": "linear(1.0,0.01,50000)",
-            "exploration_steps": 2_000, "eval_every_frames": 40_000, "eval_episodes": 3, "reward_clip": 10.0},
-    "smoke": {"frame_stack": 4, "action_repeat": 4, "image_size": 84, "fast_render": False,
-              "frames": 1_200, "std_schedule": "linear(1.0,0.05,200)", "exploration_steps": 100,
-              "update_every_steps": 2, "eval_every_frames": 1_200, "eval_episodes": 1,
-              "checkpoint_every_frames": 400, "log_every_frames": 400, "reward_clip": 10.0,
-              "max_episode_steps": 100},
-}
-
-
 #: Per-task changes of a preset on the DMC tasks, for every method on the task (docs/presets.md
 #: says why each exists). They apply on top of the method's own preset changes; an explicit value
 #: (``--set``, a flag, a sweep grid) wins. ``patchail config --preset P --task T`` prints the row.
@@ -538,11 +473,11 @@ def coerce(key: str, raw: str) -> Any:
         raise ConfigError(f"config key {key!r} expects {getattr(kind, '__name__', kind)}, got {raw!r}") from None
 
 
-def make_config(preset: str = "paper", **overrides: Any) -> Config:
-    """The named preset with ``overrides`` applied, validated."""
+def checked_overrides(preset: str, overrides: dict[str, Any]) -> dict[str, Any]:
+    """``overrides`` of ``preset`` after checking the preset and the keys (a :class:`ConfigError`
+    naming them), without ``None`` values, strides in canonical form."""
     if preset not in PRESETS:
         raise ConfigError(f"unknown preset {preset!r}; known presets: {', '.join(PRESETS)}")
-    base = PRESETS[preset]()
     names = {f.name for f in fields(Config)}
     for key in overrides:
         if key not in names:
@@ -551,19 +486,22 @@ def make_config(preset: str = "paper", **overrides: Any) -> Config:
     for key in ("encoder_strides", "disc_strides"):
         if key in overrides:
             overrides[key] = canonical_strides(overrides[key])
-    atari = is_atari_task(overrides.get("task", base.task))
-    if atari:  # Dueling DQN on 4 grayscale frames
-        base = base.replace(**ATARI_PRESET_CHANGES.get(preset, ATARI_PRESET_CHANGES["paper"]))
-    method = overrides.get("method", base.method)
-    from patchail.agents.registry import is_imitation, method_class
+    return overrides
 
-    method_defaults = method_class(method).config_defaults(preset, atari) if is_imitation(method) else {}
-    # the method's own defaults (the paper's table) and preset changes, then the task's, then explicit values
-    task_changes = task_preset_changes(preset, overrides.get("task", base.task))
-    if not (is_imitation(method) and method_class(method).has_patches):
-        task_changes.pop("disc_frames", None)  # a patch discriminator's input: the other methods have none
-    overrides = {**method_defaults, **task_changes, **overrides}
-    return base.replace(**overrides).validate()
+
+def layered_config(preset: str, layers: list[tuple[str, dict[str, Any]]]) -> tuple[Config, dict[str, str]]:
+    """The preset with each layer's values applied in order (later layers win), and for every key
+    the name of the layer that set its value (``preset P`` where none did). Not validated."""
+    cfg = PRESETS[preset]()
+    source = {f.name: f"preset {preset}" for f in fields(Config)}
+    default = Config()
+    for f in fields(Config):
+        if getattr(cfg, f.name) == getattr(default, f.name):
+            source[f.name] = "default"
+    for name, values in layers:
+        cfg = cfg.replace(**values)
+        source.update({key: name for key in values})
+    return cfg, source
 
 
 #: Keys added to :class:`Config` after runs were written without them, with the value those runs
@@ -571,19 +509,19 @@ def make_config(preset: str = "paper", **overrides: Any) -> Config:
 ADDED_KEYS = {"gp_form": "one-sided", "gp_output": "mean", "gp_input": "input", "disc_init": "default",
               "bc_final_weight": 0.0, "bc_actor_loss": "added-mse", "bc_coef": 1.0, "bc_std": 0.1,
               "rot_std_schedule": "", "rot_q_filter": "expert", "rot_actor_loss": "added-mse",
-              "rot_target_every_steps": 0}
+              "rot_target_every_steps": 0, "learner": ""}
+
+
+def saved_config(data: dict[str, Any]) -> Config:
+    """A config saved by :meth:`Config.to_dict`, unvalidated; keys added to :class:`Config` since
+    take the value the run behaved by (:func:`saved_defaults`). Unknown keys: a :class:`ConfigError`."""
+    names = {f.name for f in fields(Config)}
+    unknown = set(data) - names
+    if unknown:
+        raise ConfigError(f"unknown config keys {sorted(unknown)}")
+    return Config(**{**ADDED_KEYS, **data})
 
 
 def saved_defaults() -> dict[str, Any]:
     """What a key missing from a saved config means: :data:`ADDED_KEYS`, else the default."""
     return {**Config().to_dict(), **ADDED_KEYS}
-
-
-def config_from_dict(data: dict[str, Any]) -> Config:
-    """A config saved by :meth:`Config.to_dict`; keys added to :class:`Config` since take the value
-    the run behaved by (:func:`saved_defaults`)."""
-    names = {f.name for f in fields(Config)}
-    unknown = set(data) - names
-    if unknown:
-        raise ConfigError(f"unknown config keys {sorted(unknown)}")
-    return Config(**{**ADDED_KEYS, **data}).validate()

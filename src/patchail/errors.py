@@ -9,3 +9,7 @@ This module imports nothing, so every layer can raise these errors.
 
 class PatchailError(Exception):
     """A problem the user can fix; the message is one line that names it."""
+
+
+class UnknownTaskError(PatchailError, ValueError):
+    """The task name belongs to no domain (:mod:`patchail.domains`), or to none of its tasks."""

@@ -9,7 +9,6 @@ updates (``critic_tau``). It offers the learner interface of the imitation core 
 
 from __future__ import annotations
 
-import contextlib
 import copy
 from typing import Callable
 
@@ -18,7 +17,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from patchail.agents.drqv2 import PersistentLearner, adam
+from patchail.agents.learner import FrozenPolicy, Learner, adam
 from patchail.config import Config, parse_schedule
 from patchail.data.batches import ReplayBatch
 from patchail.networks import mlp, orthogonal_init, random_shift, scaled_first_conv, trunk
@@ -75,21 +74,7 @@ class DuelingHead(nn.Module):
         return dueling_q(self.value(x), self.advantage(x))
 
 
-class _FrozenGreedy(nn.Module):
-    """A Q network without gradients whose output is the greedy action index ``(B, 1)``."""
-
-    def __init__(self, net: nn.Module, autocast) -> None:
-        super().__init__()
-        self.net = net.requires_grad_(False).eval()
-        self._autocast = autocast
-
-    @torch.no_grad()
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        with self._autocast():
-            return self.net(obs).float().argmax(1, keepdim=True)
-
-
-class DuelingDQNAgent(PersistentLearner):
+class DuelingDQNAgent(Learner):
     """The Dueling Double DQN learner.
 
     Args:
@@ -119,12 +104,12 @@ class DuelingDQNAgent(PersistentLearner):
         self.generator = torch.Generator(device=self.device)
         self.generator.manual_seed(cfg.seed)
 
-    # ------------------------------------------------------------------ helpers (the learner interface)
-    def autocast(self):
-        if self.cfg.precision == "bf16":
-            return torch.autocast(device_type=self.device.type, dtype=torch.bfloat16)
-        return contextlib.nullcontext()
+    @classmethod
+    def make_encoder(cls, obs_shape: tuple[int, ...], cfg: Config) -> nn.Module:
+        """The Nature-CNN."""
+        return NatureEncoder(obs_shape[0], obs_shape[1])
 
+    # ------------------------------------------------------------------ helpers (the learner interface)
     def augment(self, obs: torch.Tensor) -> torch.Tensor:
         return random_shift(obs, self.cfg.aug_pad, self.generator)
 
@@ -133,10 +118,6 @@ class DuelingDQNAgent(PersistentLearner):
 
     def policy_parameters(self) -> list[nn.Parameter]:
         return list(self.encoder.parameters()) + list(self.q.parameters())
-
-    def train(self, training: bool = True) -> None:
-        for m in self.modules().values():
-            m.train(training)
 
     def q_values(self, obs: torch.Tensor) -> torch.Tensor:
         """``(B, n)`` Q-values of observations ``(B, k, H, W)``."""
@@ -178,13 +159,6 @@ class DuelingDQNAgent(PersistentLearner):
         return {"train/critic_loss": loss.detach(), "train/critic_q": q.detach().mean(),
                 "train/critic_target": target.mean(), "train/epsilon": torch.tensor(self.epsilon(step))}
 
-    def update(self, batch: ReplayBatch, step: int) -> dict[str, torch.Tensor]:
-        """One update on the true rewards of a replay batch."""
-        batch = batch.to(self.device)
-        metrics = self.update_on_rewards(batch, batch.reward, step)
-        metrics["train/batch_reward"] = batch.reward.mean()
-        return metrics
-
     @torch.no_grad()
     def soft_update_target(self) -> None:
         tau = self.cfg.critic_tau
@@ -204,7 +178,7 @@ class DuelingDQNAgent(PersistentLearner):
     def policy_snapshot(self) -> nn.Module:
         """A frozen copy of the greedy policy: observations ``(B, k, H, W)`` -> action indices ``(B, 1)``."""
         net = nn.Sequential(copy.deepcopy(self.encoder), copy.deepcopy(self.q))
-        return _FrozenGreedy(net, self.autocast)
+        return FrozenPolicy(net, self.autocast, greedy=True)
 
     def embedding_modules(self) -> tuple[nn.Module, nn.Module]:
         """``(encoder, Q head trunk)``: what ROT copies to embed observations for its OT cost."""

@@ -12,7 +12,6 @@ method calls :meth:`DrQV2Agent.update_on_rewards` with its own rewards and
 
 from __future__ import annotations
 
-import contextlib
 import copy
 from typing import Callable
 
@@ -20,7 +19,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from patchail.agents.learner import ActorTerm
+from patchail.agents.learner import ActorTerm, FrozenPolicy, Learner, adam
 from patchail.config import Config, parse_schedule, parse_strides
 from patchail.data.batches import ReplayBatch
 from patchail.networks import Actor, Critic, Encoder, IdentityEncoder, random_shift
@@ -37,48 +36,7 @@ def sample_clipped(mean: torch.Tensor, std: float, clip: float, generator: torch
     return x - x.detach() + x.detach().clamp(-1.0, 1.0)
 
 
-def adam(params, lr: float) -> torch.optim.Adam:
-    """Adam with the fused kernel: one pass over all parameters instead of a loop of small ops
-    per tensor (faster for the many small tensors of these networks; docs/benchmarks.md measures it)."""
-    return torch.optim.Adam(params, lr=lr, fused=True)
-
-
-class _FrozenPolicy(torch.nn.Module):
-    """A network without gradients that maps observations to actions under the learner's autocast."""
-
-    def __init__(self, net: torch.nn.Module, autocast) -> None:
-        super().__init__()
-        self.net = net.requires_grad_(False).eval()
-        self._autocast = autocast
-
-    @torch.no_grad()
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        with self._autocast():
-            return self.net(obs).float()
-
-
-class PersistentLearner:
-    """A base learner whose checkpoint state is its :meth:`persistent_parts` (networks, targets,
-    optimizers, by name) plus its random generator."""
-
-    generator: torch.Generator
-
-    def persistent_parts(self) -> dict:
-        """Everything a checkpoint holds besides the generator, by name."""
-        raise NotImplementedError
-
-    def state_dict(self) -> dict:
-        state = {name: part.state_dict() for name, part in self.persistent_parts().items()}
-        state["generator"] = self.generator.get_state()
-        return state
-
-    def load_state_dict(self, state: dict) -> None:
-        for name, part in self.persistent_parts().items():
-            part.load_state_dict(state[name])
-        self.generator.set_state(state["generator"].cpu())  # RNG states are CPU byte tensors
-
-
-class DrQV2Agent(PersistentLearner):
+class DrQV2Agent(Learner):
     """The DrQ-v2 learner.
 
     ``metric_keys`` lists the keys of the dict returned by :meth:`update`.
@@ -120,12 +78,12 @@ class DrQV2Agent(PersistentLearner):
         self.generator = torch.Generator(device=self.device)
         self.generator.manual_seed(cfg.seed)
 
-    # ------------------------------------------------------------------ helpers
-    def autocast(self):
-        if self.cfg.precision == "bf16":
-            return torch.autocast(device_type=self.device.type, dtype=torch.bfloat16)
-        return contextlib.nullcontext()
+    @classmethod
+    def make_encoder(cls, obs_shape: tuple[int, ...], cfg: Config) -> torch.nn.Module:
+        """The DrQ-v2 pixel encoder with ``encoder_strides``."""
+        return Encoder(obs_shape[0], obs_shape[1], cfg.encoder_channels, parse_strides(cfg.encoder_strides))
 
+    # ------------------------------------------------------------------ helpers
     def augment(self, obs: torch.Tensor) -> torch.Tensor:
         if obs.dim() != 4:
             return obs
@@ -141,10 +99,6 @@ class DrQV2Agent(PersistentLearner):
     def policy_parameters(self) -> list[torch.nn.Parameter]:
         """Encoder and actor parameters: what behaviour cloning trains."""
         return list(self.encoder.parameters()) + list(self.actor.parameters())
-
-    def train(self, training: bool = True) -> None:
-        for m in self.modules().values():
-            m.train(training)
 
     # ------------------------------------------------------------------ acting
     @torch.no_grad()
@@ -238,13 +192,6 @@ class DrQV2Agent(PersistentLearner):
         self.soft_update_target()
         return metrics
 
-    def update(self, batch: ReplayBatch, step: int) -> dict[str, torch.Tensor]:
-        """One DrQ-v2 update on the true rewards of a replay batch (see :meth:`ReplayBuffer.sample`)."""
-        batch = batch.to(self.device)
-        metrics = self.update_on_rewards(batch, batch.reward, step)
-        metrics["train/batch_reward"] = batch.reward.mean()
-        return metrics
-
     def bc_loss(self, obs: torch.Tensor, action: torch.Tensor, train_encoder: bool) -> torch.Tensor:
         """Behaviour cloning: mean squared error between the actor's mean action on augmented
         ``obs`` ``(B, 3k, H, W)`` and the expert's ``action`` ``(B, A)``. With ``train_encoder=False``
@@ -265,7 +212,7 @@ class DrQV2Agent(PersistentLearner):
     def policy_snapshot(self) -> torch.nn.Module:
         """A frozen copy of the policy: uint8 observations ``(B, 3k, H, W)`` -> mean actions ``(B, A)``
         (ROT's pretrained policy for its Q-filter)."""
-        return _FrozenPolicy(torch.nn.Sequential(copy.deepcopy(self.encoder), copy.deepcopy(self.actor)), self.autocast)
+        return FrozenPolicy(torch.nn.Sequential(copy.deepcopy(self.encoder), copy.deepcopy(self.actor)), self.autocast)
 
     def embedding_modules(self) -> tuple[torch.nn.Module, torch.nn.Module]:
         """``(encoder, actor trunk)``: what ROT copies to embed observations for its OT cost."""

@@ -1,9 +1,10 @@
-"""The imitation core: one base class that holds the steps every imitation method shares.
+"""The imitation core: the base classes that hold the steps the imitation methods share.
 
-An :class:`ImitationAgent` composes a *base learner* (:mod:`patchail.agents.learners`, DrQ-v2
-here) with an imitation *method*, which is a small subclass (:mod:`patchail.agents.methods`)
-that fills two hooks: which discriminator it builds, and how a judged pair becomes a reward.
-One :meth:`ImitationAgent.update` does, in order (section 3 and the appendix of the paper):
+An :class:`ImitationAgent` composes a *base learner* (:mod:`patchail.agents.learners`) with an
+imitation *method*, a small subclass (:mod:`patchail.agents.methods`). The discriminator-based
+methods subclass :class:`AdversarialAgent` and fill two abstract hooks: which discriminator
+they build, and how a judged pair becomes a reward. One :meth:`AdversarialAgent.update` does,
+in order (section 3 and the appendix of the paper):
 
 1. a discriminator step on expert ``(s, s')`` pairs from the demonstrations against agent pairs
    from replay (Eq. 4, on every patch for the patch methods, plus the gradient penalty);
@@ -17,16 +18,17 @@ The replay of an imitation run stores reward 0: the true reward never reaches th
 
 from __future__ import annotations
 
+import abc
 from typing import ClassVar
 
 import torch
 
-from patchail.agents.drqv2 import adam
-from patchail.agents.learner import ActorTerm, bc_actor_term
+from patchail.agents.learner import ActorTerm, adam, bc_actor_term
 from patchail.agents.learners import make_learner
 from patchail.augment import disc_augment
 from patchail.config import Config, parse_schedule
 from patchail.data.batches import ImitationBatch
+from patchail.domains import DMC, Domain
 from patchail.rewards import gradient_penalty, patch_discriminator_loss
 
 
@@ -46,8 +48,9 @@ def in_chunks(fn, x: torch.Tensor, size: int | None = None) -> torch.Tensor:
     return torch.cat([fn(part) for part in x.split(size)])
 
 
-class ImitationAgent:
-    """A base learner trained by an imitation method. Subclasses are the methods.
+class ImitationAgent(abc.ABC):
+    """A base learner trained by an imitation method. Subclasses are the methods; each writes
+    :meth:`update`.
 
     Class attributes describe a method to the rest of the library (the trainer, ``explain``,
     the config's validation), so no module compares method names:
@@ -62,8 +65,8 @@ class ImitationAgent:
     name: ClassVar[str]
     #: One line for ``--help`` and the docs.
     summary: ClassVar[str] = ""
-    #: Learns a discriminator (every method but BC).
-    has_discriminator: ClassVar[bool] = True
+    #: Learns a discriminator (the :class:`AdversarialAgent` methods).
+    has_discriminator: ClassVar[bool] = False
     #: The discriminator outputs a grid of patch logits (Eq. 4-10), not one logit per sample.
     has_patches: ClassVar[bool] = False
     #: The reward uses the similarity of a sample's patch logits to the expert's (Eq. 6-10).
@@ -92,9 +95,7 @@ class ImitationAgent:
     #: Config changes per preset for the Atari games (they replace :attr:`preset_defaults` there).
     atari_preset_defaults: ClassVar[dict[str, dict]] = {}
 
-    metric_keys: tuple[str, ...] = ("disc/loss", "disc/penalty", "disc/grad_norm", "disc/expert_acc", "disc/agent_acc",
-                                    "disc/expert_logit", "disc/agent_logit", "disc/reward", "disc/similarity",
-                                    "train/bc_loss", "train/bc_weight")
+    metric_keys: tuple[str, ...] = ()
 
     def __init__(self, obs_shape: tuple[int, int, int], action_dim: int, cfg: Config) -> None:
         self.cfg = cfg
@@ -103,25 +104,17 @@ class ImitationAgent:
         self.device = self.learner.device
         self.generator = self.learner.generator  # one random stream per run: augmentations, penalty, noise
         self.metric_keys = tuple(dict.fromkeys(self.learner.metric_keys + self.metric_keys))
-        channels = obs_shape[0]
-        self.disc_channels = channels // cfg.frame_stack * cfg.disc_frames if cfg.disc_frames else channels
         self.disc: torch.nn.Module | None = None
-        if self.has_discriminator:
-            with torch.random.fork_rng(devices=[]):
-                torch.manual_seed(cfg.seed + 7919)  # independent of the learner's initial weights
-                self.disc = self.build_discriminator().to(self.device)
-            self.disc_opt = adam(self.disc.parameters(), cfg.disc_lr)
         self.bc_weight = parse_schedule(f"linear({cfg.bc_weight},{cfg.bc_final_weight},{cfg.bc_anneal_steps})")
 
     @classmethod
-    def config_defaults(cls, preset: str, atari: bool = False) -> dict:
+    def config_defaults(cls, preset: str, domain: Domain = DMC) -> dict:
         """The config values this method sets under ``preset``: the method's defaults, then the
-        preset changes of each class from the most general to this one (the Atari ones for an
-        Atari game)."""
+        preset changes of each class from the most general to this one, from the class attribute
+        the task's domain names (:attr:`preset_defaults` for DMC, :attr:`atari_preset_defaults`)."""
         out = dict(cls.defaults)
-        table = "atari_preset_defaults" if atari else "preset_defaults"
         for klass in reversed(cls.__mro__):
-            out.update(vars(klass).get(table, {}).get(preset, {}))
+            out.update(vars(klass).get(domain.method_table, {}).get(preset, {}))
         return out
 
     # ------------------------------------------------------------------ the method's hooks
@@ -129,15 +122,65 @@ class ImitationAgent:
         """The config the base learner is built with (the run's, unless the method changes it)."""
         return cfg
 
+    @abc.abstractmethod
+    def update(self, batch: ImitationBatch, step: int) -> dict[str, torch.Tensor]:
+        """One update of the method on agent and expert transitions; a dict of detached metrics."""
+
+    def pretrain_steps(self) -> int:
+        """Steps of offline pretraining still to do before online training (0 for most methods;
+        a method with more also writes ``pretrain(sample_expert, steps)``)."""
+        return 0
+
+    # ------------------------------------------------------------------ acting, modes, persistence
+    def act(self, obs, step: int, eval_mode: bool):
+        return self.learner.act(obs, step, eval_mode)
+
+    def modules(self) -> dict[str, torch.nn.Module]:
+        """Every trained network by name: the learner's, and the discriminator."""
+        nets = self.learner.modules()
+        if self.disc is not None:
+            nets["disc"] = self.disc
+        return nets
+
+    def train(self, training: bool = True) -> None:
+        self.learner.train(training)
+        if self.disc is not None:
+            self.disc.train(training)
+
+    def state_dict(self) -> dict:
+        return self.learner.state_dict()
+
+    def load_state_dict(self, state: dict) -> None:
+        self.learner.load_state_dict(state)
+
+
+class AdversarialAgent(ImitationAgent):
+    """The discriminator-based methods: a discriminator step, reward relabelling by the updated
+    discriminator, then the learner step (the module doc's steps 1-3)."""
+
+    has_discriminator = True
+    metric_keys: tuple[str, ...] = ("disc/loss", "disc/penalty", "disc/grad_norm", "disc/expert_acc", "disc/agent_acc",
+                                    "disc/expert_logit", "disc/agent_logit", "disc/reward", "disc/similarity",
+                                    "train/bc_loss", "train/bc_weight")
+
+    def __init__(self, obs_shape: tuple[int, int, int], action_dim: int, cfg: Config) -> None:
+        super().__init__(obs_shape, action_dim, cfg)
+        channels = obs_shape[0]
+        self.disc_channels = channels // cfg.frame_stack * cfg.disc_frames if cfg.disc_frames else channels
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(cfg.seed + 7919)  # independent of the learner's initial weights
+            self.disc = self.build_discriminator().to(self.device)
+        self.disc_opt = adam(self.disc.parameters(), cfg.disc_lr)
+
+    @abc.abstractmethod
     def build_discriminator(self) -> torch.nn.Module:
         """The method's discriminator (called once, under a seeded RNG)."""
-        raise NotImplementedError
 
+    @abc.abstractmethod
     def pair_reward(self, logits: torch.Tensor, expert_logits: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
         """How judged pairs become the learner's rewards: ``(N,)`` rewards (``reward_scale``
         applied where the method says) and similarities from logits ``(N, P, P)`` or ``(N,)``.
         ``expert_logits`` ``(E, ...)`` are given when :attr:`uses_similarity`."""
-        raise NotImplementedError
 
     def disc_input(self, pixels: torch.Tensor) -> torch.Tensor:
         """Pixels from :meth:`pixel_pairs` -> the discriminator's input (pixels by default)."""
@@ -153,19 +196,6 @@ class ImitationAgent:
 
     def before_update(self, step: int) -> None:
         """Called at the start of every update (shared-enc refreshes its feature processor)."""
-
-    def episode_rewards(self, agent_obs: torch.Tensor, expert_trajectories: list[torch.Tensor]):
-        """Methods with :attr:`rewards_at_episode_end`: the rewards ``(T,)`` of an episode's
-        observations ``(T, 3k, H, W)`` (each reached by one agent step) given the expert's."""
-        raise NotImplementedError
-
-    def pretrain_steps(self) -> int:
-        """Steps of offline pretraining still to do before online training (0 for most methods)."""
-        return 0
-
-    def pretrain(self, sample_expert, steps: int) -> list[float]:
-        """``steps`` offline updates on ``sample_expert(batch_size)`` expert batches; the losses."""
-        raise NotImplementedError
 
     # ------------------------------------------------------------------ discriminator input
     def pixel_pairs(self, obs: torch.Tensor, next_obs: torch.Tensor) -> torch.Tensor:
@@ -278,30 +308,11 @@ class ImitationAgent:
         metrics["disc/similarity"] = sim
         return metrics
 
-    # ------------------------------------------------------------------ acting, modes, persistence
-    def act(self, obs, step: int, eval_mode: bool):
-        return self.learner.act(obs, step, eval_mode)
-
-    def modules(self) -> dict[str, torch.nn.Module]:
-        """Every trained network by name: the learner's, and the discriminator."""
-        nets = self.learner.modules()
-        if self.disc is not None:
-            nets["disc"] = self.disc
-        return nets
-
-    def train(self, training: bool = True) -> None:
-        self.learner.train(training)
-        if self.disc is not None:
-            self.disc.train(training)
-
+    # ------------------------------------------------------------------ persistence
     def state_dict(self) -> dict:
-        state = self.learner.state_dict()
-        if self.disc is not None:
-            state.update(disc=self.disc.state_dict(), disc_opt=self.disc_opt.state_dict())
-        return state
+        return {**super().state_dict(), "disc": self.disc.state_dict(), "disc_opt": self.disc_opt.state_dict()}
 
     def load_state_dict(self, state: dict) -> None:
-        self.learner.load_state_dict(state)
-        if self.disc is not None:
-            self.disc.load_state_dict(state["disc"])
-            self.disc_opt.load_state_dict(state["disc_opt"])
+        super().load_state_dict(state)
+        self.disc.load_state_dict(state["disc"])
+        self.disc_opt.load_state_dict(state["disc_opt"])

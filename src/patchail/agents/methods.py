@@ -1,21 +1,22 @@
 """The imitation methods of the paper, each a small subclass of the imitation core.
 
-A method says which discriminator it builds and how a judged pair becomes a reward; the steps
-they share (discriminator step and penalty, relabelling, learner step) live once in
-:class:`~patchail.agents.imitation.ImitationAgent`. Register a new class in
+A discriminator method says which discriminator it builds and how a judged pair becomes a
+reward; the steps they share (discriminator step and penalty, relabelling, learner step) live
+once in :class:`~patchail.agents.imitation.AdversarialAgent`. BC and ROT subclass
+:class:`~patchail.agents.imitation.ImitationAgent` directly. Register a new class in
 :mod:`patchail.agents.registry`.
 """
 
 from __future__ import annotations
 
+import abc
 import copy
 import math
 
 import torch
 
-from patchail.agents.drqv2 import adam
-from patchail.agents.imitation import ImitationAgent, in_chunks
-from patchail.agents.learner import ActorTerm, bc_actor_term
+from patchail.agents.imitation import AdversarialAgent, ImitationAgent, in_chunks
+from patchail.agents.learner import ActorTerm, adam, bc_actor_term
 from patchail.agents.learners import make_encoder, patch_strides, patch_variant
 from patchail.data.batches import ImitationBatch
 from patchail.rewards import (EncoderDiscriminator, LatentDiscriminator, PatchDiscriminator, aggregate_patch_rewards,
@@ -27,7 +28,7 @@ from patchail.rewards import (EncoderDiscriminator, LatentDiscriminator, PatchDi
 _CPU_UPDATE_EVERY = {"cpu": {"update_every_steps": 2}}
 
 
-class AdversarialImitation(ImitationAgent):
+class AdversarialImitation(AdversarialAgent):
     """The discriminator-based methods (every method but BC and ROT). On the cpu preset their
     exploration noise decays over the first half of the 200 000 frames (12 500 of 25 000 agent
     steps at repeat 8), leaving the second half to learn the balance at low noise (docs/results.md)."""
@@ -118,9 +119,9 @@ class EncoderAIL(AdversarialImitation):
             fe, fa = self.disc.features(expert_x).float(), self.disc.features(agent_x).float()
         return self.disc.head_logits, fe, fa
 
+    @abc.abstractmethod
     def latent_parts(self) -> tuple[torch.nn.Module, torch.nn.Module]:
         """``(encoder, head)`` of the discriminator's logit."""
-        raise NotImplementedError
 
     def pair_reward(self, logits, expert_logits):
         reward = self.cfg.reward_scale * reward_from_logits(logits, self.cfg.reward_kind)

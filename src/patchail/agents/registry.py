@@ -1,16 +1,29 @@
-"""The registry of imitation methods: the one list every other module reads.
+"""The registry of imitation methods: the one list every other module reads, and the configs
+made with it.
 
 The command line's ``--method`` choices, the sweep, the report, ``explain`` and the config's
 validation all ask this module; none compares method names. A method's class says what it is
 (``has_patches``, ``uses_similarity``, ``judges_features``, ``learns_online``, ...).
+
+:func:`make_config` builds a run's config in layers, each later one winning: the preset
+(:mod:`patchail.config`), the task domain's changes to it (:mod:`patchail.domains`), the
+method's defaults and preset changes (its class), the task's row of
+:data:`patchail.config.TASK_PRESET_CHANGES`, and the explicit values (flags, ``--set``, a sweep
+grid). :func:`check_config` adds the method's checks to :meth:`Config.validate`.
 """
 
 from __future__ import annotations
 
+from typing import Any
+
 from patchail.agents.imitation import ImitationAgent
+from patchail.agents.learners import LEARNERS, patch_strides, patch_variant
 from patchail.agents.methods import (ROT, BehaviourCloning, IndependentEncoderAIL, PatchAIL, PatchAILB, PatchAILW,
                                      SharedEncoderAIL)
-from patchail.config import RL, ConfigError
+from patchail.config import (PRESETS, RL, Config, ConfigError, checked_overrides, layered_config, saved_config,
+                             task_preset_changes)
+from patchail.domains import domain_of, preset_changes
+from patchail.rewards.discriminators import conv_geometry, patch_layers
 
 #: Imitation methods by name, in the order of the paper's tables.
 METHODS: dict[str, type[ImitationAgent]] = {
@@ -44,3 +57,79 @@ def methods_where(**attributes: bool) -> tuple[str, ...]:
     """Names of the methods whose class attributes have the given values, e.g.
     ``methods_where(has_patches=True)``."""
     return tuple(n for n, cls in METHODS.items() if all(getattr(cls, k) == v for k, v in attributes.items()))
+
+
+# ---------------------------------------------------------------------- configs
+def config_layers(preset: str, **overrides: Any) -> list[tuple[str, dict[str, Any]]]:
+    """The layers of :func:`make_config` (see the module doc), by name, in the order they apply."""
+    overrides = checked_overrides(preset, overrides)
+    base = PRESETS[preset]()
+    task, method = overrides.get("task", base.task), overrides.get("method", base.method)
+    check_method(method)
+    domain = domain_of(task)
+    layers = [(f"domain {domain.name}", preset_changes(preset, task))]
+    if is_imitation(method):
+        layers.append((f"method {method}", method_class(method).config_defaults(preset, domain)))
+    task_changes = task_preset_changes(preset, task)
+    if not (is_imitation(method) and method_class(method).has_patches):
+        task_changes.pop("disc_frames", None)  # a patch discriminator's input: the other methods have none
+    layers += [(f"task {task}", task_changes), ("explicit", overrides)]
+    return [(name, values) for name, values in layers if values]
+
+
+def make_config(preset: str = "paper", **overrides: Any) -> Config:
+    """The named preset with ``overrides`` applied over its layers (module doc), checked."""
+    return make_config_with_sources(preset, **overrides)[0]
+
+
+def make_config_with_sources(preset: str = "paper", **overrides: Any) -> tuple[Config, dict[str, str]]:
+    """:func:`make_config` and, for every key, the layer that set its value (``patchail config --why``)."""
+    cfg, sources = layered_config(preset, config_layers(preset, **overrides))
+    return check_config(cfg), sources
+
+
+def config_from_dict(data: dict[str, Any]) -> Config:
+    """A config saved by :meth:`Config.to_dict`, checked; keys added to :class:`Config` since take
+    the value the run behaved by (:func:`patchail.config.saved_defaults`)."""
+    return check_config(saved_config(data))
+
+
+def check_config(cfg: Config) -> Config:
+    """``cfg`` after :meth:`Config.validate` and the checks that need its method and learner (a
+    :class:`ConfigError` naming the key)."""
+    cfg.validate()
+    check_method(cfg.method)
+    if cfg.learner and cfg.learner not in LEARNERS:
+        raise ConfigError(f"config key 'learner' must be empty or one of {', '.join(LEARNERS)}, got {cfg.learner!r}")
+    if not is_imitation(cfg.method):
+        return cfg
+    method = method_class(cfg.method)
+    if cfg.stop_return > 0:
+        raise ConfigError(f"config key 'stop_return' is for rl runs only: {cfg.method} may not use the true "
+                          "reward, not even to decide when to stop")
+    if cfg.disc_frames and not method.has_patches:
+        raise ConfigError(f"config key 'disc_frames' is for the patch methods; {cfg.method} judges whole "
+                          "observations through an encoder")
+    if cfg.obs_type != "pixels":
+        raise ConfigError(f"config key 'obs_type' must be pixels for imitation (method {cfg.method!r})")
+    if cfg.gp_form == "authors" and not method.has_patches:
+        raise ConfigError(f"config key 'gp_form': the authors' form views a pixel gradient as one row per "
+                          f"channel, for the patch methods; {cfg.method} uses two-sided or one-sided")
+    if cfg.gp_input == "trunk" and not method.judges_features:
+        raise ConfigError(f"config key 'gp_input': 'trunk' is for the encoder baselines; {cfg.method} has no "
+                          "trunk in its discriminator")
+    mixed = [key for key, used in (("bc_actor_loss", cfg.bc_weight > 0), ("rot_actor_loss", method.q_filtered_bc))
+             if used and getattr(cfg, key) == "mixed-logprob"]
+    if mixed and not domain_of(cfg.task).continuous_actions:
+        raise ConfigError(f"config key {mixed[0]!r}: mixed-logprob is the log-likelihood of a Gaussian policy; "
+                          f"the learner of task {cfg.task!r} acts greedily over discrete actions: use added-mse")
+    if method.has_patches:
+        layers = patch_layers(cfg.disc_kernel_size, patch_variant(cfg), patch_strides(cfg))
+        try:
+            conv_geometry(layers, cfg.image_size)
+        except ValueError:
+            raise ConfigError(f"config key 'image_size' ({cfg.image_size}) is too small for the patch "
+                              f"discriminator of kernel {cfg.disc_kernel_size} and strides "
+                              f"{','.join(str(layer.stride) for layer in layers)} (disc_kernel_size, "
+                              "disc_strides)") from None
+    return cfg

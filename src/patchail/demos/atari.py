@@ -33,10 +33,10 @@ from pathlib import Path
 
 import numpy as np
 
+from patchail.demos.format import ATARI_ENV_KEYS as ENV_KEYS
 from patchail.demos.format import FORMAT, FORMAT_VERSION, Demos, DemoFormatError
 
 #: The AtariEnv settings a demo records (and replays with).
-ENV_KEYS = ("frame_skip", "frame_stack", "image_size", "sticky", "max_episode_steps")
 
 
 class AtariReplayMismatchWarning(UserWarning):
@@ -160,12 +160,12 @@ def replay_atari_frames(demos: Demos, warn: bool = True) -> tuple[np.ndarray, np
 def cached_atari_frames(demos: Demos, cache_dir: Path | None = None) -> tuple[np.ndarray, np.ndarray]:
     """:func:`replay_atari_frames`, cached on disk by file content (replaying 20 episodes takes a
     minute or two; the check runs once per file and machine)."""
-    from patchail.demos.render import _file_digest, default_cache_dir, frames_cache
+    from patchail.demos.cache import default_cache_dir, file_digest, frames_cache
 
     if not os.path.isfile(demos.path):
         return replay_atari_frames(demos)
     cache_dir = Path(cache_dir) if cache_dir is not None else default_cache_dir()
-    path = cache_dir / "demo-frames" / f"{_file_digest(demos.path)}-{demos.num_episodes}ep-atari.npz"
+    path = cache_dir / "demo-frames" / f"{file_digest(demos.path)}-{demos.num_episodes}ep-atari.npz"
     return frames_cache(path, lambda: replay_atari_frames(demos))
 
 

@@ -222,12 +222,14 @@ def _check_indices(d: Demos, actions: np.ndarray, n: int) -> None:
         _fail(d, f"actions must be action indices in 0..{n - 1}")
 
 
+#: The emulator settings an Atari demo records in ``meta["env"]`` (:mod:`patchail.demos.atari`).
+ATARI_ENV_KEYS = ("frame_skip", "frame_stack", "image_size", "sticky", "max_episode_steps")
+
+
 def _validate_atari(d: Demos, n_steps: int, n_obs: int) -> None:
     meta = d.meta
-    from patchail.demos.atari import ENV_KEYS
-
-    if not isinstance(meta.get("env"), dict) or set(ENV_KEYS) - set(meta["env"]):
-        _fail(d, f"an atari demo needs meta['env'] with {', '.join(ENV_KEYS)}")
+    if not isinstance(meta.get("env"), dict) or set(ATARI_ENV_KEYS) - set(meta["env"]):
+        _fail(d, f"an atari demo needs meta['env'] with {', '.join(ATARI_ENV_KEYS)}")
     if not isinstance(meta.get("num_actions"), int):
         _fail(d, "an atari demo needs integer metadata 'num_actions'")
     for name, length in (("episode_seeds", len(d.episode_steps)), ("actions", n_steps), ("rewards", n_steps),

@@ -9,8 +9,6 @@ agent's. The buffer's rewards are zero: imitation learners never see the expert'
 
 from __future__ import annotations
 
-import hashlib
-import io
 import os
 import warnings
 from pathlib import Path
@@ -18,16 +16,12 @@ from pathlib import Path
 import numpy as np
 
 from patchail.data import ReplayBuffer
+from patchail.demos.cache import default_cache_dir, file_digest, frames_cache
 from patchail.demos.format import Demos, DemoFormatError
-from patchail.io import atomic_write_bytes
 
 
 class RendererMismatchWarning(UserWarning):
     """The local renderer draws the reference frames differently from the recording machine."""
-
-
-def default_cache_dir() -> Path:
-    return Path(os.environ.get("PATCHAIL_CACHE_DIR", Path.home() / ".cache" / "patchail"))
 
 
 def agent_step_indices(physics_steps: int, action_repeat: int) -> np.ndarray:
@@ -36,14 +30,6 @@ def agent_step_indices(physics_steps: int, action_repeat: int) -> np.ndarray:
     if idx[-1] != physics_steps:
         idx = np.append(idx, physics_steps)
     return idx
-
-
-def _file_digest(path: str) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()[:16]
 
 
 def check_renderer(demos: Demos, env_factory=None) -> float:
@@ -91,32 +77,12 @@ def cached_frames(demos: Demos, image_size: int, action_repeat: int, fast_render
                   cache_dir: Path | None = None) -> tuple[np.ndarray, np.ndarray]:
     """:func:`render_frames`, cached on disk by file content and render settings."""
     cache_dir = Path(cache_dir) if cache_dir is not None else default_cache_dir()
-    key = (f"{_file_digest(demos.path) if os.path.isfile(demos.path) else 'mem'}-{demos.num_episodes}ep-"
+    key = (f"{file_digest(demos.path) if os.path.isfile(demos.path) else 'mem'}-{demos.num_episodes}ep-"
            f"{image_size}px-r{action_repeat}-{'fast' if fast_render else 'std'}-cam{demos.meta.get('camera')}")
     make = lambda: render_frames(demos, image_size, action_repeat, fast_render)  # noqa: E731
     if key.startswith("mem"):
         return make()
     return frames_cache(cache_dir / "demo-frames" / f"{key}.npz", make)
-
-
-def frames_cache(path: Path, make) -> tuple[np.ndarray, np.ndarray]:
-    """``(frames, steps)`` read from the cache file ``path``, or ``make()``'s, written there
-    atomically. A damaged cache entry is made again, never trusted."""
-    if path.is_file():
-        try:
-            with np.load(path, allow_pickle=False) as npz:
-                return npz["frames"], npz["steps"]
-        except Exception:
-            pass
-    frames, steps = make()
-
-    def write(fh) -> None:
-        buf = io.BytesIO()
-        np.savez(buf, frames=frames, steps=steps)
-        fh.write(buf.getvalue())
-
-    atomic_write_bytes(path, write)
-    return frames, steps
 
 
 def demo_replay(

@@ -10,10 +10,10 @@ from patchail.envs.dmc import (
     DMCEnv,
     UnknownTaskError,
     known_tasks,
-    make_env,
     split_task,
 )
-from patchail.envs.atari import AtariEnv, check_task
+from patchail.envs.atari import AtariEnv
+from patchail.domains import check_task, make_env
 from patchail.envs.rendering import RenderingUnavailableError, ensure_gl_backend
 
 __all__ = [

@@ -21,12 +21,11 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from patchail.envs.dmc import UnknownTaskError
-
-from patchail.config import ATARI_TASKS, is_atari_task
+from patchail.errors import UnknownTaskError
+from patchail.tasks import PAPER_ATARI_GAMES
 
 #: The paper's four games (its appendix), by task name.
-ATARI_GAMES: dict[str, str] = {task: task for task in ATARI_TASKS}
+ATARI_GAMES: dict[str, str] = {task: task for task in PAPER_ATARI_GAMES}
 #: Other ale-py games are ``atari/<Game>`` (e.g. ``atari/Breakout``).
 ATARI_PREFIX = "atari/"
 
@@ -53,16 +52,6 @@ def atari_num_actions(task: str) -> int:
     ale = ALEInterface()
     ale.loadROM(roms.get_rom_path(atari_rom(task)))
     return len(ale.getMinimalActionSet())
-
-
-def check_task(task: str) -> None:
-    """A one-line :class:`UnknownTaskError` unless ``task`` is a DMC task or an Atari game."""
-    if is_atari_task(task):
-        atari_rom(task)
-    else:
-        from patchail.envs.dmc import split_task
-
-        split_task(task)
 
 
 class AtariEnv:

@@ -9,8 +9,9 @@ import numpy as np
 import torch
 from gymnasium import spaces
 
-from patchail.errors import PatchailError
+from patchail.errors import PatchailError, UnknownTaskError  # noqa: F401  (UnknownTaskError: re-exported)
 from patchail.envs.rendering import ensure_gl_backend
+from patchail.tasks import PAPER_DMC_TASKS
 
 ensure_gl_backend()
 
@@ -18,22 +19,10 @@ import mujoco  # noqa: E402  (needs MUJOCO_GL, set just above)
 from dm_control import suite  # noqa: E402
 
 #: The seven DeepMind Control tasks of the paper (Table 1).
-PAPER_TASKS: tuple[str, ...] = (
-    "cartpole_swingup",
-    "cheetah_run",
-    "finger_spin",
-    "hopper_stand",
-    "walker_stand",
-    "walker_walk",
-    "quadruped_run",
-)
+PAPER_TASKS: tuple[str, ...] = PAPER_DMC_TASKS
 
 #: Camera per domain; the paper (like DrQ-v2) films quadruped from camera 2.
 DEFAULT_CAMERA: dict[str, int] = {"quadruped": 2}
-
-
-class UnknownTaskError(PatchailError, ValueError):
-    """The task name matches no dm_control ``domain_task``."""
 
 
 def known_tasks() -> list[str]:
@@ -47,9 +36,7 @@ def split_task(task: str) -> tuple[str, str]:
     for domain, name in suite.ALL_TASKS:
         if f"{domain}_{name}" == task:
             return domain, name
-    raise UnknownTaskError(
-        f"unknown task {task!r}; known tasks: {', '.join(known_tasks())}"
-    )
+    raise UnknownTaskError(f"unknown task {task!r}; known tasks: {', '.join(known_tasks())}")
 
 
 class DMCEnv:
@@ -245,27 +232,3 @@ class DMCEnv:
 def flatten_observation(observation: dict) -> np.ndarray:
     """A dm_control observation dict -> one float32 vector (keys in spec order)."""
     return np.concatenate([np.asarray(v, dtype=np.float32).reshape(-1) for v in observation.values()])
-
-
-def make_env(
-    task: str,
-    seed: int = 0,
-    action_repeat: int = 2,
-    frame_stack: int = 3,
-    image_size: int = 84,
-    camera: int | None = None,
-    fast_render: bool = False,
-    obs_type: str = "pixels",
-    max_episode_steps: int = 20_000,
-) -> DMCEnv:
-    """Build an environment for ``task``: a DMC task (:class:`DMCEnv`), or an Atari game (``freeway``,
-    ``boxing``, ``pong``, ``krull``, ``atari/<Game>``: :class:`~patchail.envs.atari.AtariEnv` with the
-    paper's protocol, to which the DMC arguments do not apply; ``max_episode_steps`` applies to it
-    alone)."""
-    from patchail.config import is_atari_task
-    from patchail.envs.atari import AtariEnv
-
-    if is_atari_task(task):
-        return AtariEnv(task, seed=seed, max_episode_steps=max_episode_steps)
-    return DMCEnv(task, seed=seed, action_repeat=action_repeat, frame_stack=frame_stack,
-                  image_size=image_size, camera=camera, fast_render=fast_render, obs_type=obs_type)

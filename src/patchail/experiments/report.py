@@ -21,6 +21,7 @@ from patchail.errors import PatchailError
 from patchail.experiments.paper_table import PAPER, SOURCE, paper_value
 from patchail.experiments.sweep import run_status
 from patchail.io import atomic_write_bytes, read_csv
+from patchail.rundir import CONFIG_NAME, RunDir
 
 
 class ReportError(PatchailError, ValueError):
@@ -61,7 +62,7 @@ def file_name(task: str) -> str:
 def collect_runs(results: str | Path) -> list[Run]:
     """Every run directory (a ``config.json``) under ``results``."""
     runs = []
-    for cfg_path in sorted(Path(results).rglob("config.json")):
+    for cfg_path in sorted(Path(results).rglob(CONFIG_NAME)):
         run = cfg_path.parent
         try:
             cfg = json.loads(cfg_path.read_text())
@@ -76,12 +77,12 @@ def collect_runs(results: str | Path) -> list[Run]:
                            and parts[-1] == f"seed{cfg['seed']}")
         label = parts[-2] if in_sweep_layout else method
         evals = {}
-        for row in read_csv(run / "eval.csv"):
+        for row in read_csv(RunDir(run).eval_log):
             try:
                 evals[int(row["frame"])] = float(row["return"])
             except (KeyError, ValueError):
                 continue
-        train = read_csv(run / "train.csv")
+        train = read_csv(RunDir(run).train_log)
         elapsed = float(train[-1]["elapsed_s"]) if train and train[-1].get("elapsed_s") else float("nan")
         frame = max([*evals, *(int(r["frame"]) for r in train if r.get("frame"))], default=0)
         runs.append(Run(run, cfg["task"], method, label, int(cfg["seed"]), int(cfg["frames"]), evals, frame,

@@ -23,6 +23,7 @@ from typing import Any, Callable
 from patchail.config import grids
 from patchail.errors import PatchailError
 from patchail.io import atomic_write_json
+from patchail.rundir import RunDir
 
 #: Ablation grids of the paper, by name: each is a list of config overrides (one run set each),
 #: declared on the config fields they vary (:func:`patchail.config.grids`).
@@ -88,7 +89,7 @@ class RunSpec:
     def config(self):
         """The resolved-on-demand config of this run, exactly as its command builds it."""
         from patchail.agents.registry import is_imitation
-        from patchail.config import make_config
+        from patchail.agents.registry import make_config
 
         method = {"method": self.method} if is_imitation(self.method) else {}
         return make_config(self.preset, task=self.task, seed=self.seed, frames=self.frames,
@@ -155,19 +156,24 @@ def plan_sweep(tasks: list[str], methods: list[str], seeds: list[int], preset: s
 
 
 # ---------------------------------------------------------------------- status of a run
+#: A run's own ``status.json`` states (:data:`patchail.rundir.STATES`) as a sweep reads them.
+_RUN_STATES = {"done": "finished", "diverged": "failed", "stopped": "partial"}
+
+
 def run_status(run_dir: Path) -> str:
-    """``finished`` / ``failed`` / ``running`` / ``partial`` (a checkpoint, no live process) / ``new``."""
-    status = run_dir / "status.json"
-    if status.is_file():
-        try:
-            state = json.loads(status.read_text()).get("state", "new")
-        except json.JSONDecodeError:
-            state = "new"
-        if state == "running":
-            pid = json.loads(status.read_text()).get("pid")
-            return "running" if pid and _alive(pid) else ("partial" if (run_dir / "checkpoint.pt").exists() else "new")
+    """``finished`` / ``failed`` / ``running`` / ``partial`` (a checkpoint, no live process) / ``new``,
+    from ``status.json`` (the run's own, or the sweep's) and the checkpoint."""
+    rundir = RunDir(run_dir)
+    status = rundir.read_status()
+    state = status.get("state", "new")
+    if state == "running":
+        pid = status.get("pid")
+        return "running" if pid and _alive(pid) else ("partial" if rundir.has_checkpoint() else "new")
+    if state in ("finished", "failed", "partial"):
         return state
-    return "partial" if (run_dir / "checkpoint.pt").exists() else "new"
+    if state in _RUN_STATES:
+        return _RUN_STATES[state]
+    return "partial" if rundir.has_checkpoint() else "new"
 
 
 def _alive(pid: int) -> bool:
@@ -188,7 +194,9 @@ def _alive(pid: int) -> bool:
 
 
 def _write_status(run_dir: Path, **fields: Any) -> None:
-    atomic_write_json(run_dir / "status.json", fields)
+    """The sweep's fields in ``status.json``, over those the run wrote (its frame stays)."""
+    rundir = RunDir(run_dir)
+    atomic_write_json(rundir.status_file, {**rundir.read_status(), **fields})
 
 
 def execute(spec: RunSpec, results: Path, threads: int, gpu: str | None = None) -> dict[str, Any]:

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from patchail.config import config_from_dict
+from patchail.agents.registry import config_from_dict
 from patchail.envs.dmc import flatten_observation
 
 
@@ -25,13 +25,14 @@ class RunPolicyExpert:
 
     def __init__(self, physics, run_dir: str | Path) -> None:
         from patchail.agents import DrQV2Agent
-        from patchail.training.checkpoint import CHECKPOINT_NAME, load_checkpoint
+        from patchail.rundir import RunDir
 
         self.run_dir = Path(run_dir)
-        self.cfg = cfg = config_from_dict(json.loads((self.run_dir / "config.json").read_text()))
+        rundir = RunDir(self.run_dir)
+        self.cfg = cfg = config_from_dict(json.loads(rundir.config.read_text()))
         if cfg.obs_type != self.obs_type:
             raise ValueError(f"{self.run_dir}: not a {self.obs_type} run (obs_type {cfg.obs_type!r})")
-        state = load_checkpoint(self.run_dir / CHECKPOINT_NAME)
+        state = rundir.load_checkpoint()
         self.agent = DrQV2Agent(self.obs_shape(cfg), physics.model.nu, cfg.replace(device="cpu"))
         self.agent.load_state_dict(state["agent"])
         self.agent.train(False)

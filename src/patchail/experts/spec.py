@@ -21,6 +21,7 @@ from typing import Any, Callable
 
 from patchail.errors import PatchailError
 from patchail.io import atomic_write_json
+from patchail.rundir import CHECKPOINT_NAME, RunDir
 
 EXPERT_FILE = "expert.json"
 #: The kinds of expert an ``expert.json`` may describe.
@@ -41,7 +42,7 @@ def write_expert_spec(expert_dir: str | Path, spec: dict[str, Any]) -> Path:
 def read_expert_spec(expert_dir: str | Path, task: str) -> dict[str, Any]:
     """The validated ``expert.json`` of ``expert_dir``, which must be an expert for ``task``."""
     path = Path(expert_dir) / EXPERT_FILE
-    if not path.is_file() and (Path(expert_dir) / "config.json").is_file():
+    if not path.is_file() and RunDir(expert_dir).config.is_file():
         return _spec_of_run(Path(expert_dir), task)
     if not path.is_file():
         raise ExpertError(f"{expert_dir}: no expert here (expected {EXPERT_FILE}, or the run directory of "
@@ -61,9 +62,9 @@ def read_expert_spec(expert_dir: str | Path, task: str) -> dict[str, Any]:
 def _spec_of_run(run: Path, task: str) -> dict[str, Any]:
     """The spec of a ``patchail rl`` run directory used as an expert."""
     try:
-        cfg = json.loads((run / "config.json").read_text())
+        cfg = json.loads(RunDir(run).config.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise ExpertError(f"{run / 'config.json'}: unreadable config ({exc})") from None
+        raise ExpertError(f"{RunDir(run).config}: unreadable config ({exc})") from None
     if cfg.get("task") != task:
         raise ExpertError(f"{run}: the run is of task {cfg.get('task')!r}, not {task!r}")
     from patchail.agents.registry import is_imitation
@@ -92,10 +93,9 @@ def expert_factory(expert_dir: str | Path, task: str) -> Callable:
         params = SwingUpParams(**{k: tuple(v) if isinstance(v, list) else v for k, v in spec["params"].items()})
         return lambda physics: CartpoleSwingUpExpert(physics, params)
     from patchail.experts.policy import PixelPolicyExpert, StatePolicyExpert
-    from patchail.training.checkpoint import CHECKPOINT_NAME
 
     run = (Path(expert_dir) / spec.get("run", ".")).resolve()
-    if not (run / CHECKPOINT_NAME).is_file():
+    if not RunDir(run).has_checkpoint():
         raise ExpertError(f"{run}: the expert's run has no {CHECKPOINT_NAME} yet (its training saves one every "
                           "checkpoint_every_frames); train it longer")
     cls = PixelPolicyExpert if spec["kind"] == "drqv2-pixels" else StatePolicyExpert

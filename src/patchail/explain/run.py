@@ -26,12 +26,12 @@ import numpy as np
 import torch
 from gymnasium import spaces
 
-from patchail.config import is_atari_task
+from patchail.domains import domain_of
 from patchail.errors import PatchailError
 from patchail.explain.maps import GRADCAM_LABELS, attention_weighted, grad_cam, pixel_reward_map, spatial_attention
 from patchail.rewards import reward_from_logits
 from patchail.io import atomic_write_bytes, atomic_write_json
-from patchail.training.checkpoint import CHECKPOINT_NAME, load_checkpoint
+from patchail.rundir import CONFIG_NAME, RunDir, load_checkpoint
 
 SAMPLE_KINDS = ("expert", "agent", "random")
 
@@ -59,34 +59,35 @@ class Samples:
 # ---------------------------------------------------------------------- loading
 def frame_channels(cfg) -> int:
     """Channels of one frame of the run's observations: 1 (Atari grayscale) or 3 (DMC RGB)."""
-    return 1 if is_atari_task(cfg.task) else 3
+    return domain_of(cfg.task).frame_channels
 
 
 def load_run(run_dir: str | Path, checkpoint: str | Path | None = None):
     """``(cfg, agent, frame)`` of a run's checkpoint (the imitation agent with its discriminator)."""
     from patchail.agents import IMITATION_METHODS, method_class, methods_where
-    from patchail.config import ConfigError, config_from_dict
+    from patchail.agents.registry import config_from_dict
+    from patchail.config import ConfigError
 
     run = Path(run_dir)
-    if not (run / "config.json").is_file():
-        raise ExplainError(f"{run}: not a run directory (no config.json)")
+    rundir = RunDir(run)
+    if not rundir.config.is_file():
+        raise ExplainError(f"{run}: not a run directory (no {CONFIG_NAME})")
     try:
-        cfg = config_from_dict(json.loads((run / "config.json").read_text()))
+        cfg = config_from_dict(json.loads(rundir.config.read_text()))
     except (json.JSONDecodeError, ConfigError, TypeError) as exc:
-        raise ExplainError(f"{run / 'config.json'}: unreadable config ({exc})") from None
+        raise ExplainError(f"{rundir.config}: unreadable config ({exc})") from None
     if cfg.method not in IMITATION_METHODS or not method_class(cfg.method).has_discriminator:
         raise ExplainError(f"{run}: method {cfg.method!r} has no discriminator to explain "
                            f"(explain needs one of {', '.join(methods_where(has_discriminator=True))})")
-    path = Path(checkpoint) if checkpoint else run / CHECKPOINT_NAME
+    path = Path(checkpoint) if checkpoint else rundir.checkpoint
     if not path.is_file():
         raise ExplainError(f"{run}: no checkpoint ({path.name}) yet; train first or pass --checkpoint")
     state = load_checkpoint(path, map_location="cpu")
     cfg = cfg.replace(device="cpu")
     obs_shape = (frame_channels(cfg) * cfg.frame_stack, cfg.image_size, cfg.image_size)
-    if is_atari_task(cfg.task):
-        from patchail.envs.atari import atari_num_actions
-
-        action_dim = atari_num_actions(cfg.task)
+    domain = domain_of(cfg.task)
+    if domain.num_actions is not None:
+        action_dim = domain.num_actions(cfg.task)
     else:
         actor = state["agent"]["actor"]
         last = max((k for k in actor if k.startswith("policy.") and k.endswith(".weight")),

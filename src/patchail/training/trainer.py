@@ -1,23 +1,17 @@
 """The training loop: acting, replay, updates, evaluation, logging and resumable checkpoints.
 
-A run directory holds:
-
-* ``config.json`` - the fully resolved :class:`~patchail.config.Config`;
-* ``train.csv`` - ``frame, step, episode, fps, elapsed_s, episode_return`` and averaged metrics;
-* ``eval.csv`` - ``frame, step, return, return_std, episodes`` (true return of the evaluation);
-* ``tb/`` - TensorBoard events with the same scalars;
-* ``checkpoint.pt`` - everything needed to continue exactly (networks, optimizers, replay,
-  random states, counters), replaced atomically at episode ends.
+The run directory's files are :class:`~patchail.rundir.RunDir`'s: ``config.json``,
+``status.json``, ``train.csv`` (``frame, step, episode, fps, elapsed_s, episode_return`` and
+averaged metrics), ``eval.csv`` (``frame, step, return, return_std, episodes``: the true return
+of the evaluation), ``tb/``, ``replay/`` and the last two checkpoints (networks, optimizers,
+replay counters, random states: everything needed to continue exactly), written at episode ends.
 
 Running the same configuration with the same directory again resumes from the checkpoint.
 """
 
 from __future__ import annotations
 
-import fcntl
-import json
 import math
-import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,22 +22,16 @@ import torch
 from gymnasium import spaces
 
 from patchail.agents import make_agent
-from patchail.config import Config, ConfigError, config_from_dict, saved_defaults
+from patchail.agents.registry import check_config, config_from_dict
+from patchail.config import Config, ConfigError, saved_defaults
 from patchail.data import ReplayBatch, ReplayBuffer
 from patchail.envs import make_env
 from patchail.errors import PatchailError
 from patchail.hardware import keep_freed_memory
-from patchail.io import CSVLog, atomic_write_json
-from patchail.training.checkpoint import CHECKPOINT_NAME, load_checkpoint, save_checkpoint
-
-#: Directory of a run's replay files (memory-mapped chunks of steps).
-REPLAY_DIR = "replay"
+from patchail.io import CSVLog
+from patchail.rundir import LOCK_NAME, REPLAY_DIR, RunDir, RunDirError, write_error  # noqa: F401
 #: Keys that may differ when resuming: training longer is allowed, and so is another thread count.
 RESUMABLE_CHANGES = ("frames", "stop_return", "max_minutes", "num_threads")
-
-
-class RunDirError(PatchailError, RuntimeError):
-    """The output directory holds a run that this configuration cannot continue."""
 
 
 class DivergenceError(PatchailError, RuntimeError):
@@ -82,41 +70,13 @@ def check_compatible(cfg: Config, old: dict[str, Any], where: str) -> None:
 
 def check_run_dir(cfg: Config, out: Path) -> None:
     """Check that the run ``out`` may hold (if any) has a compatible configuration."""
-    path = out / "config.json"
-    if path.exists():
+    data = RunDir(out).read_config()
+    if data is not None:
         try:
-            old = config_from_dict(json.loads(path.read_text()))
-        except (json.JSONDecodeError, ConfigError, TypeError) as exc:
-            raise RunDirError(f"{path}: unreadable config ({exc})") from None
+            old = config_from_dict(data)
+        except (ConfigError, TypeError) as exc:
+            raise RunDirError(f"{RunDir(out).config}: unreadable config ({exc})") from None
         check_compatible(cfg, old.to_dict(), f"--out {out}")
-
-
-LOCK_NAME = ".lock"
-
-
-def lock_run_dir(out: Path):
-    """Hold ``out/.lock`` for as long as the returned file is open. The kernel drops the lock when
-    the process ends, however it ends (SIGKILL included), so a killed run resumes at once; a second
-    process training into the same directory would interleave replay chunks and checkpoints."""
-    out.mkdir(parents=True, exist_ok=True)
-    fh = open(out / LOCK_NAME, "a+")
-    try:
-        fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        fh.seek(0)
-        holder = fh.read().strip() or "unknown"
-        fh.close()
-        raise RunDirError(f"--out {out}: another process (pid {holder}) is training in this run directory; "
-                          "wait for it to end or stop it first") from None
-    fh.seek(0)
-    fh.truncate()
-    fh.write(f"{os.getpid()}\n")
-    fh.flush()
-    return fh
-
-
-def write_config(cfg: Config, out: Path) -> None:
-    atomic_write_json(out / "config.json", cfg.to_dict(), sort_keys=True)
 
 
 def nonfinite_module(agent) -> str | None:
@@ -145,16 +105,20 @@ class Trainer:
     """
 
     def __init__(self, cfg: Config, out: str | Path, progress: bool = True) -> None:
-        self.cfg = cfg.validate().resolved()
+        self.cfg = check_config(cfg).resolved()
         self.out = Path(out)
         self.progress = progress
+        self.rundir = RunDir(self.out)
         check_run_dir(self.cfg, self.out)
         if self.cfg.device.startswith("cuda") and not torch.cuda.is_available():
             raise ConfigError("config key 'device' is cuda but torch sees no CUDA device "
                               f"(torch {torch.__version__}); use --device cpu or a CUDA build of torch")
-        self._lock = lock_run_dir(self.out)
+        self._lock = self.rundir.lock()
         try:
             self._build()
+        except OSError as exc:
+            self._lock.close()
+            raise write_error(self.out, exc) from None
         except BaseException:
             self._lock.close()
             raise
@@ -181,19 +145,19 @@ class Trainer:
         self.replay = ReplayBuffer(cfg.replay_capacity, frame_shape, 1 if self.discrete else self.action_dim,
                                    frame_stack=stack,
                                    nstep=cfg.nstep, gamma=cfg.gamma, seed=cfg.seed + 1,
-                                   dtype=self.env.observation_space.dtype, storage=self.out / REPLAY_DIR,
+                                   dtype=self.env.observation_space.dtype, storage=self.rundir.replay,
                                    sample_open_episode=not getattr(self.agent, "rewards_at_episode_end", False))
         self.rng = np.random.default_rng(cfg.seed + 2)  # uniform exploration actions
         self.c = Counters()
-        self.train_log = CSVLog(self.out / "train.csv")
-        self.eval_log = CSVLog(self.out / "eval.csv")
+        self.train_log = CSVLog(self.rundir.train_log)
+        self.eval_log = CSVLog(self.rundir.eval_log)
         self._tb = None
         self._purge_step: int | None = None  # on resume: drop TensorBoard events newer than the checkpoint
         self._metric_sums: dict[str, torch.Tensor] = {}
         self._metric_count = 0
         self._last_return = float("nan")  # return of the last finished episode (train.csv's episode_return)
         self._kept_frame: int | None = None  # frame of the checkpoint on disk, for divergence messages
-        write_config(self.cfg, self.out)  # only once everything was built from it
+        self.rundir.write_config(self.cfg.to_dict())  # only once everything was built from it
 
     def make_agent(self, obs_shape):
         return make_agent(obs_shape, self.action_dim, self.cfg)
@@ -215,7 +179,7 @@ class Trainer:
     # ------------------------------------------------------------------ checkpoints
     @property
     def checkpoint_path(self) -> Path:
-        return self.out / CHECKPOINT_NAME
+        return self.rundir.checkpoint
 
     def state_dict(self) -> dict[str, Any]:
         return {
@@ -240,7 +204,7 @@ class Trainer:
         if bad is not None:
             self.diverged(f"the {bad} weights")
         self.replay.flush()  # the steps the checkpoint counts are on disk before it is
-        save_checkpoint(self.checkpoint_path, self.state_dict())
+        self.rundir.save_checkpoint(self.state_dict())  # the one before is kept as the previous
         self.replay.committed()
         self._kept_frame = self.c.frame
 
@@ -254,11 +218,16 @@ class Trainer:
                               "Lower the learning rates (--set lr=..., disc_lr=...) and start a new --out")
 
     def try_resume(self) -> bool:
-        if not self.checkpoint_path.exists():
-            self.replay.discard_files()  # replay files of a start that never reached a checkpoint
+        if not self.rundir.has_checkpoint():
+            # a start that never reached a checkpoint: its replay files and log rows go, so that
+            # the run starts over as new (rows of a killed first session would repeat otherwise)
+            self.replay.discard_files()
+            self.train_log.truncate_after(-1)
+            self.eval_log.truncate_after(-1)
+            self._purge_step = 0
             return False
         # on the CPU: replay and RNG states are host data; modules copy to their device themselves
-        state = load_checkpoint(self.checkpoint_path, map_location="cpu")
+        state = self.rundir.load_checkpoint(map_location="cpu")  # the previous one if the newest is unreadable
         check_compatible(self.cfg, state.get("config", {}), f"checkpoint {self.checkpoint_path}")
         self.agent.load_state_dict(state["agent"])
         self.replay.load_state_dict(state["replay"])
@@ -282,7 +251,7 @@ class Trainer:
         if self._tb is None:
             from torch.utils.tensorboard import SummaryWriter
 
-            self._tb = SummaryWriter(str(self.out / "tb"), purge_step=self._purge_step)
+            self._tb = SummaryWriter(str(self.rundir.tb), purge_step=self._purge_step)
         return self._tb
 
     def _accumulate(self, metrics: dict[str, torch.Tensor]) -> None:
@@ -373,6 +342,7 @@ class Trainer:
         bar = self._progress_bar(resumed)
         self._session = _Session(time.perf_counter(), self.c.elapsed, self.c.frame)
         try:
+            self.rundir.write_status("running", self.c.frame)
             self.before_training()
             if self.c.frame == 0 and self.c.next_eval == 0:
                 self.evaluate()
@@ -383,6 +353,17 @@ class Trainer:
                     if self.c.step % 50 == 0:
                         bar.set_postfix(eval_return=f"{self.c.last_eval_return:.1f}", refresh=False)
             self.end_session()
+            ended = "stopped" if self.out_of_time() and self.c.frame < self.cfg.frames else "done"
+            self.rundir.write_status(ended, self.c.frame)
+        except DivergenceError:
+            self._final_status("diverged")
+            raise
+        except KeyboardInterrupt:
+            self._final_status("stopped")
+            raise
+        except OSError as exc:  # a read-only or full disk mid-run: the last checkpoint stays as it was
+            self._final_status("stopped")
+            raise write_error(self.out, exc) from None
         finally:
             if bar is not None:
                 bar.close()
@@ -391,6 +372,12 @@ class Trainer:
         return {"frame": self.c.frame, "step": self.c.step, "episode": self.c.episode,
                 "replay_steps": self.replay.num_steps, "eval_return": self.c.last_eval_return,
                 "elapsed_s": self.c.elapsed, "timed_out": self.out_of_time()}
+
+    def _final_status(self, state: str) -> None:
+        try:
+            self.rundir.write_status(state, self.c.frame)
+        except RunDirError:
+            pass  # the disk that stopped the run may not take the status either
 
     def agent_step(self) -> int:
         """One agent step with its updates and due events; returns the frames it took."""
