@@ -321,3 +321,20 @@ def test_a_full_disk_during_a_checkpoint_is_one_line_and_keeps_the_old_checkpoin
         assert "\n" not in str(err.value) and str(rundir.checkpoint) in str(err.value)
         assert load_checkpoint(rundir.checkpoint)["counters"]["frame"] == 1000  # nothing lost
         assert not any(p.name.endswith((".new", ".tmp")) for p in rundir.path.iterdir())
+
+
+def test_a_run_resumes_when_only_keys_its_method_never_reads_changed():
+    from patchail.rundir import RunDirError
+    from patchail.training.trainer import check_compatible
+
+    cfg = make_config("cpu", method="patchail")
+    old = {**cfg.to_dict(), "rot_alpha": 1.0, "rot_sinkhorn_eps": 0.05}  # rot's values of an earlier version
+    for key in ("rot_std_schedule", "rot_q_filter", "rot_actor_loss", "rot_target_every_steps"):
+        del old[key]  # keys added since
+    check_compatible(cfg, old, "--out x")  # patchail never reads them: no refusal
+    check_compatible(make_config("cpu"), {**make_config("cpu").to_dict(), "rot_alpha": 1.0}, "--out x")  # rl either
+    rot = make_config("cpu", method="rot")
+    with pytest.raises(RunDirError, match="rot_alpha: 1.0 -> 0.03"):
+        check_compatible(rot, {**rot.to_dict(), "rot_alpha": 1.0}, "--out x")  # rot does
+    with pytest.raises(RunDirError, match="lr"):
+        check_compatible(cfg, {**old, "lr": 1.0}, "--out x")

@@ -84,6 +84,9 @@ class ImitationAgent(abc.ABC):
     q_filtered_bc: ClassVar[bool] = False
     #: Config keys the method does not read; a sweep grid leaves them out of its runs (and names).
     ignored_keys: ClassVar[tuple[str, ...]] = ()
+    #: Config keys that only this method reads: a run of any other method is not held to their
+    #: values when it resumes (their defaults may change without changing that run).
+    own_keys: ClassVar[tuple[str, ...]] = ()
     #: Config values the method brings, from the paper's table (an explicit value wins).
     defaults: ClassVar[dict] = {}
     #: Config changes per preset for the DMC tasks (docs/presets.md says why each exists).

@@ -275,6 +275,8 @@ class ROT(ImitationAgent):
     # its BC term is Q-filtered (rot_alpha), not the annealed one of the AIL methods; it explores
     # with rot_std_schedule
     ignored_keys = ("bc_weight", "bc_anneal_steps", "bc_final_weight", "bc_actor_loss", "bc_coef", "std_schedule")
+    own_keys = ("rot_bc_pretrain_steps", "rot_std_schedule", "rot_q_filter", "rot_actor_loss", "rot_alpha",
+                "rot_target_every_steps", "rot_sinkhorn_eps", "rot_sinkhorn_iters", "rot_reward_target")
     # the pretrained policy explores from the first step (no uniform random phase)
     defaults = {"exploration_steps": 0}
     # paper: ROT's num_train_frames_bc 110 000 at action repeat 2, one update per agent step

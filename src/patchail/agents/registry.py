@@ -59,6 +59,13 @@ def methods_where(**attributes: bool) -> tuple[str, ...]:
     return tuple(n for n, cls in METHODS.items() if all(getattr(cls, k) == v for k, v in attributes.items()))
 
 
+def keys_unread_by(method: str) -> set[str]:
+    """Config keys that ``method`` (an imitation method, or ``rl``) never reads: those other
+    methods own (:attr:`ImitationAgent.own_keys`) and it does not."""
+    mine = set(METHODS[method].own_keys) if method in METHODS else set()
+    return {key for cls in METHODS.values() for key in cls.own_keys} - mine
+
+
 # ---------------------------------------------------------------------- configs
 def config_layers(preset: str, **overrides: Any) -> list[tuple[str, dict[str, Any]]]:
     """The layers of :func:`make_config` (see the module doc), by name, in the order they apply."""

@@ -22,7 +22,7 @@ import torch
 from gymnasium import spaces
 
 from patchail.agents import make_agent
-from patchail.agents.registry import check_config, config_from_dict
+from patchail.agents.registry import check_config, config_from_dict, keys_unread_by
 from patchail.config import Config, ConfigError, saved_defaults
 from patchail.data import ReplayBatch, ReplayBuffer
 from patchail.envs import make_env
@@ -58,10 +58,12 @@ def next_due(frame: int, every: int) -> int:
 
 
 def check_compatible(cfg: Config, old: dict[str, Any], where: str) -> None:
-    """Raise :class:`RunDirError` if ``old`` (a config dict) differs from ``cfg`` beyond ``RESUMABLE_CHANGES``."""
+    """Raise :class:`RunDirError` if ``old`` (a config dict) differs from ``cfg`` beyond ``RESUMABLE_CHANGES``
+    and the keys the run's method never reads."""
     new_d = cfg.to_dict()
     defaults = saved_defaults()  # keys added to Config after the old run was written
-    diff = sorted(k for k in new_d if new_d[k] != old.get(k, defaults[k]) and k not in RESUMABLE_CHANGES)
+    free = set(RESUMABLE_CHANGES) | keys_unread_by(cfg.method)
+    diff = sorted(k for k in new_d if new_d[k] != old.get(k, defaults[k]) and k not in free)
     if diff:
         pairs = ", ".join(f"{k}: {old.get(k)!r} -> {new_d[k]!r}" for k in diff)
         raise RunDirError(f"{where} holds a run with a different config ({pairs}); "
