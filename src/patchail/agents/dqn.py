@@ -150,7 +150,7 @@ class DuelingDQNAgent(Learner):
         q = self.q_values(obs).gather(1, action[:, None]).squeeze(1)
         loss = F.smooth_l1_loss(q, target)
         extra = actor_extra() if actor_extra else None
-        if extra is not None and not (isinstance(extra.q_weight, float) and extra.q_weight == 1.0):
+        if extra is not None and extra.scales_q:
             raise ValueError("the Dueling DQN learner has no actor loss to scale: its extra terms need q_weight 1")
         self.opt.zero_grad(set_to_none=True)
         (loss if extra is None else loss + extra.loss).backward()

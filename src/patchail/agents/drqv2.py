@@ -157,7 +157,7 @@ class DrQV2Agent(Learner):
         with self.autocast():
             q1, q2 = self.critic(h, action)
         q = torch.min(q1, q2).float().mean()
-        loss = -q if extra is None or isinstance(extra.q_weight, float) and extra.q_weight == 1.0 else -extra.q_weight * q
+        loss = -extra.q_weight * q if extra is not None and extra.scales_q else -q
         if self.cfg.actor_preact_penalty > 0:
             # a saturated tanh gets no gradient from Q; this pulls its input back (deviation, docs/presets.md)
             loss = loss + self.cfg.actor_preact_penalty * pre.float().pow(2).mean()

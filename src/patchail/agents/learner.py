@@ -39,6 +39,12 @@ class ActorTerm:
     loss: torch.Tensor
     q_weight: float | torch.Tensor = 1.0
 
+    @property
+    def scales_q(self) -> bool:
+        """Whether the Q term is multiplied by something other than the plain float 1 (a tensor
+        weight counts: its value is not read on the host)."""
+        return not (isinstance(self.q_weight, float) and self.q_weight == 1.0)
+
 
 class Learner(abc.ABC):
     """A base learner: acts, updates on true or given rewards, clones, and checkpoints.

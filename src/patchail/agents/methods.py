@@ -328,11 +328,15 @@ class ROT(ImitationAgent):
             return
         due = step // every
         if self.embedder is None:
-            self.embedder = copy.deepcopy(torch.nn.Sequential(*self.learner.embedding_modules())).requires_grad_(False)
+            self.embedder = self.new_embedder()
             self.embed_copies = due
         elif due > self.embed_copies:
             self.embedder.load_state_dict(torch.nn.Sequential(*self.learner.embedding_modules()).state_dict())
             self.embed_copies = due
+
+    def new_embedder(self) -> torch.nn.Module:
+        """A frozen copy of the learner's encoder and trunk, as they are now."""
+        return copy.deepcopy(torch.nn.Sequential(*self.learner.embedding_modules())).requires_grad_(False)
 
     @torch.no_grad()
     def embed(self, obs: torch.Tensor) -> torch.Tensor:
@@ -398,5 +402,5 @@ class ROT(ImitationAgent):
             self.bc_policy = self.learner.policy_snapshot()
             self.bc_policy.load_state_dict(state["bc_policy"])
         if "embedder" in state:
-            self.embedder = copy.deepcopy(torch.nn.Sequential(*self.learner.embedding_modules())).requires_grad_(False)
+            self.embedder = self.new_embedder()
             self.embedder.load_state_dict(state["embedder"])
