@@ -167,9 +167,12 @@ class RunDir:
         sweep added (its start time, its outcome) that this write does not set."""
         if state not in STATES:
             raise ValueError(f"state must be one of {STATES}, got {state!r}")
-        fields = {k: v for k, v in self.read_status().items() if k not in ("state", "frame", "pid")}
-        fields.update(state=state, frame=int(frame), pid=os.getpid(), **extra)
-        self._write(self.status_file, lambda: atomic_write_json(self.status_file, fields))
+        self.update_status(state=state, frame=int(frame), pid=os.getpid(), **extra)
+
+    def update_status(self, **fields: Any) -> None:
+        """``status.json`` with ``fields`` set and every other field it had kept."""
+        merged = {**self.read_status(), **fields}
+        self._write(self.status_file, lambda: atomic_write_json(self.status_file, merged))
 
     def read_status(self) -> dict[str, Any]:
         """``status.json``'s fields (empty where there is none or it is unreadable)."""

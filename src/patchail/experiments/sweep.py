@@ -195,8 +195,7 @@ def _alive(pid: int) -> bool:
 
 def _write_status(run_dir: Path, **fields: Any) -> None:
     """The sweep's fields in ``status.json``, over those the run wrote (its frame stays)."""
-    rundir = RunDir(run_dir)
-    atomic_write_json(rundir.status_file, {**rundir.read_status(), **fields})
+    RunDir(run_dir).update_status(**fields)
 
 
 def execute(spec: RunSpec, results: Path, threads: int, gpu: str | None = None) -> dict[str, Any]:
