@@ -32,8 +32,7 @@ fi
 if [ "${DEVICE%%:*}" = cuda ]; then BATCH=${BATCH:-256}; else BATCH=${BATCH:-16}; fi
 DEVICE=$DEVICE BATCH=$BATCH "$PY" - <<'PY' 2>&1 | tee "$OUT/update_times.txt"
 import os, time, torch
-from patchail.agents import make_agent
-from patchail.agents import make_config
+from patchail.agents import make_agent, make_config
 from patchail.data import ImitationBatch, random_replay_batch
 
 device = os.environ["DEVICE"]

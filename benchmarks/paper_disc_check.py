@@ -29,6 +29,8 @@ import time
 import numpy as np
 import torch
 
+from patchail.agents import make_agent
+
 FORMS = [("authors", "sum"), ("two-sided", "sum"), ("one-sided", "mean")]
 
 
@@ -66,12 +68,6 @@ def random_pairs(cfg, episodes: int, seed: int) -> tuple[torch.Tensor, torch.Ten
     return torch.from_numpy(np.stack(obs_list)), torch.from_numpy(np.stack(next_list))
 
 
-def make_agent_for(cfg, obs_shape, action_dim):
-    from patchail.agents import make_agent
-
-    return make_agent(obs_shape, action_dim, cfg)
-
-
 def magnitudes(cfg, obs_shape, action_dim, expert, agent_data, batch: int, seed: int) -> list[tuple]:
     """Rows (init, form, output, loss, penalty, share) at initialisation on one batch."""
     from patchail.augment import disc_augment
@@ -81,7 +77,7 @@ def magnitudes(cfg, obs_shape, action_dim, expert, agent_data, batch: int, seed:
     ie, ia = (torch.randint(0, len(d[0]), (batch,), generator=g) for d in (expert, agent_data))
     rows = []
     for init in ("default", "orthogonal"):
-        agent = make_agent_for(cfg.replace(disc_init=init), obs_shape, action_dim)
+        agent = make_agent(obs_shape, action_dim, cfg.replace(disc_init=init))
         xe = agent.pixel_pairs(expert[0][ie], expert[1][ie])
         xa = agent.pixel_pairs(agent_data[0][ia], agent_data[1][ia])
         xe, xa = disc_augment(xe, cfg.disc_aug, g), disc_augment(xa, cfg.disc_aug, g)
@@ -97,7 +93,7 @@ def magnitudes(cfg, obs_shape, action_dim, expert, agent_data, batch: int, seed:
 def train_form(cfg, obs_shape, action_dim, expert, agent_data, form: str, output: str, steps: int, batch: int,
                seed: int, every: int = 20) -> list[tuple]:
     """Rows (step, loss, expert acc, agent acc, penalty, seconds per step), each a mean over ``every`` steps."""
-    agent = make_agent_for(cfg.replace(gp_form=form, gp_output=output), obs_shape, action_dim)
+    agent = make_agent(obs_shape, action_dim, cfg.replace(gp_form=form, gp_output=output))
     rng = np.random.default_rng(seed)
     rows, window, start = [], [], time.perf_counter()
     for step in range(1, steps + 1):
