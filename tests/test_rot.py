@@ -213,6 +213,30 @@ def test_bc_pretraining_lowers_the_bc_loss():
     assert losses[-1] < 0.3 * losses[0] and agent.pretrain_steps() == 0
 
 
+def test_bc_pretraining_holds_no_tensor_of_a_past_step(monkeypatch):
+    # each step's loss is copied out and its tensor dropped: holding them all to the end grew the
+    # CPU process by about 2 MB a step in a real cpu-preset run (heap blocks pinned between steps)
+    import weakref
+
+    from patchail.agents import methods
+
+    agent = make_agent(OBS, 2, make_config("smoke", method="rot"))
+    expert = random_replay_batch(8, OBS, 2)
+    real, alive_before, values, refs = methods.bc_step, [], [], []
+
+    def spy(*args):
+        alive_before.append(sum(r() is not None for r in refs))
+        loss = real(*args)
+        refs.append(weakref.ref(loss))
+        values.append(float(loss))
+        return loss
+
+    monkeypatch.setattr(methods, "bc_step", spy)
+    losses = agent.pretrain(lambda n: expert, 6)
+    assert alive_before == [0] * 6  # no earlier step's loss tensor is still referenced
+    assert losses == pytest.approx(values, rel=1e-6) and len(losses) == 6
+
+
 def test_rewards_are_scaled_once_by_the_first_episode():
     agent = make_agent(OBS, 1, make_config("smoke", method="rot", rot_reward_target=10.0))
     g = torch.Generator().manual_seed(1)

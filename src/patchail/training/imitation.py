@@ -16,6 +16,10 @@ from patchail.errors import PatchailError
 from patchail.training.trainer import Trainer
 
 
+#: BC pretraining steps between two progress lines
+PRETRAIN_REPORT_STEPS = 1000
+
+
 class ImitationError(PatchailError, ValueError):
     """The demonstrations cannot be used with this configuration (one line, names the file)."""
 
@@ -61,10 +65,20 @@ class ImitationTrainer(Trainer):
 
     def before_training(self) -> None:
         steps = self.agent.pretrain_steps()
-        if steps:  # offline first (ROT's BC pretraining); checkpointed with the agent, so done once
-            losses = self.agent.pretrain(lambda n: self.expert.sample(n), steps)
-            print(f"pretrained on the demos for {steps} steps: BC loss {losses[0]:.4f} -> {losses[-1]:.4f}",
-                  flush=True)
+        if not steps:
+            return
+        # offline first (ROT's BC pretraining; checkpointed with the agent, so done once), with a
+        # line every PRETRAIN_REPORT_STEPS steps: 10 000 steps take 10-20 minutes on 2 CPU cores
+        first = last = float("nan")
+        done = 0
+        while done < steps:
+            chunk = min(PRETRAIN_REPORT_STEPS, steps - done)
+            losses = self.agent.pretrain(lambda n: self.expert.sample(n), chunk)
+            first = losses[0] if done == 0 else first
+            last, done = losses[-1], done + chunk
+            if done < steps:
+                print(f"pretraining on the demos: {done}/{steps} BC steps, loss {last:.4f}", flush=True)
+        print(f"pretrained on the demos for {steps} steps: BC loss {first:.4f} -> {last:.4f}", flush=True)
 
     def episode_ended(self) -> None:
         if not self.agent.rewards_at_episode_end:
