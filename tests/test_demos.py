@@ -158,6 +158,7 @@ def test_bundled_demos_match_docs():
         assert s["episodes"] == episodes, task
         assert s["return_mean"] == pytest.approx(mean, abs=0.05), task
         assert s["return_std"] == pytest.approx(std, abs=0.05), task
+        assert s["return_std"] == pytest.approx(np.std(s["returns"], ddof=1), rel=1e-9), task  # the sample std
         if is_atari_task(task):  # 4 emulator frames per agent step, games of their own length
             assert s["kind"] == "atari" and all(f % 4 == 0 for f in s["frames_per_episode"]), task
             continue
@@ -198,6 +199,15 @@ def test_cli_expert_and_record(tmp_path):
     demos = load_demos(demo)
     assert demos.meta["expert"]["kind"] == "scripted-cartpole"
     assert demos.episode_returns()[0] > 0.9 * 859  # the paper's expert column for cartpole_swingup
+    # one episode has no spread: the line gives the return alone, the JSON a null std (strict JSON, no NaN)
+    assert "nan" not in out.stdout and f"return {demos.episode_returns()[0]:.1f}\n" in out.stdout
+    info = subprocess.run(cli + ["demos", "info", str(demo), "--json"], capture_output=True, text=True, timeout=120)
+
+    def no_constants(name):
+        raise AssertionError(f"{name} in the JSON")
+
+    parsed = json.loads(info.stdout, parse_constant=no_constants)
+    assert parsed["return_std"] is None and parsed["episodes"] == 1
 
 
 def test_a_pixel_drqv2_run_is_an_expert(tmp_path, cli_here):

@@ -142,7 +142,7 @@ def test_report_numbers_match_the_csvs(finished_sweep, tmp_path):
                     by_hand += [float(r["return"]) for r in evals if int(r["frame"]) == frames]
                 row = rows[task, method, frames]
                 assert float(row["mean"]) == pytest.approx(np.mean(by_hand), rel=1e-9)
-                assert float(row["std"]) == pytest.approx(np.std(by_hand), rel=1e-9, abs=1e-9)
+                assert float(row["std"]) == pytest.approx(np.std(by_hand, ddof=1), rel=1e-9, abs=1e-9)
                 assert int(row["seeds"]) == 2
     assert rows["cartpole_swingup", "patchail", 400]["paper_mean"] == ""  # the paper has no 400-frame cell
     for task in TASKS[:1]:
@@ -183,8 +183,8 @@ def test_report_marks_partial_results(finished_sweep, tmp_path):
     # a single seed's value stands alone: no "± 0.0" that would read as a spread of zero
     plain = md.replace("**", "")  # the bold of the row's best aside
     assert f"{one['mean']:.1f} (n=1/2)" in plain and f"{one['mean']:.1f} ± 0.0" not in plain
-    # the paper's value sits beside our cell where the paper has one
-    assert "[838 ± 14]" in md
+    # the paper's value sits beside our cell where the paper has one, and the header says so
+    assert "[838 ± 14]" in md and "In brackets: the paper's value" in md.splitlines()[0]
 
 
 def _archive_runs():
@@ -306,7 +306,8 @@ def test_table_cells_of_one_seed_have_no_spread(tmp_path):
     md = markdown_table(table_rows(group_runs(collect_runs(tmp_path)), [2000, 3000]), [2000, 3000])
     rows = [ln for ln in md.splitlines() if ln.startswith("| cartpole_swingup")]
     cells = [[c.strip() for c in ln.strip("|").split("|")][1:] for ln in rows]  # columns: bc, patchail
-    assert cells[0] == ["21.0 (1 seed)", "**21.5 ± 0.5**"]  # one value has no spread
+    # seeds 1 and 2 return 21 and 22: the sample std is sqrt(((-0.5)² + 0.5²) / (2 - 1)) = 0.707
+    assert cells[0] == ["21.0 (1 seed)", "**21.5 ± 0.7**"]  # one value has no spread
     assert cells[1] == ["—", "—"]  # no seed reached 3000 frames, whatever the sweep's size
 
 
@@ -323,6 +324,7 @@ def test_report_draws_similarity_curves_and_the_expert_line(tmp_path):
     (line,) = [ln for ln in fig.axes[0].lines if ln.get_label().startswith("patchail-w")]
     np.testing.assert_allclose(line.get_ydata(), [0.3, 0.5, 0.7, 0.9])  # mean over the two seeds
     assert [ln.get_label() for ln in fig.axes[0].lines] == ["patchail-w (2 seeds)"]
+    assert "sample std (ddof = 1)" in fig.axes[0].get_legend().get_title().get_text()
     curves = task_figure("cartpole_swingup", groups)
     dashed = [ln for ln in curves.axes[0].lines if ln.get_linestyle() == "--"]
     assert len(dashed) == 1 and dashed[0].get_ydata()[0] == 859  # the paper's expert return
@@ -338,3 +340,76 @@ def test_report_files_of_a_task_named_with_a_slash_lie_in_the_report_folder(tmp_
     rep = write_report(tmp_path, out=tmp_path / "rep")
     for name in ("curves_atari_Freeway.png", "similarity_atari_Freeway.png"):
         assert name in rep["files"] and (tmp_path / "rep" / name).stat().st_size > 5000
+
+
+def _fake_train_run(run, seed, offset, method="patchail"):
+    """A run where `patchail train --out RUN` leaves it (no sweep layout): eval returns offset + frame/100."""
+    from patchail.agents import make_config
+    from patchail.io import atomic_write_json, write_csv
+
+    cfg = make_config("smoke", task="cartpole_swingup", method=method, seed=seed, frames=2000)
+    atomic_write_json(run / "config.json", cfg.to_dict())
+    write_csv(run / "eval.csv", ["frame", "return"], [{"frame": f, "return": offset + f / 100} for f in (0, 1000, 2000)])
+    write_csv(run / "train.csv", ["frame", "elapsed_s"], [{"frame": 2000, "elapsed_s": 20.0}])
+
+
+def test_report_names_runs_by_their_directory_and_warns_on_one_experiment_twice(tmp_path):
+    from patchail.experiments.report import check_duplicates, collect_runs
+
+    _fake_train_run(tmp_path / "first", seed=1, offset=100.0)
+    _fake_train_run(tmp_path / "again", seed=1, offset=200.0)  # the same command, run again elsewhere
+    rep = write_report(tmp_path, out=tmp_path / "rep", at=[2000])
+    cells = {r["method"]: r for r in rep["rows"]}
+    assert set(cells) == {"first", "again"}  # two rows, not one row of "two seeds"
+    assert cells["first"]["mean"] == 120.0 and cells["again"]["mean"] == 220.0 and cells["first"]["seeds"] == 1
+    md = (tmp_path / "rep" / "table.md").read_text()
+    assert "± 0.0" not in md and "170.0" not in md  # nothing averaged across the two
+    runs_md = (tmp_path / "rep" / "runs.md").read_text()
+    assert sum(line.startswith(("| first |", "| again |")) for line in runs_md.splitlines()) == 2
+    lines = []
+    check_duplicates(collect_runs(tmp_path), warn=lines.append)
+    assert len(lines) == 1 and "again, first" in lines[0] and "seed 1" in lines[0] and "same experiment" in lines[0]
+    proc = subprocess.run(PATCHAIL + ["report", str(tmp_path), "--out", str(tmp_path / "rep2")],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0 and "warning: again, first are the same experiment" in proc.stderr
+
+
+def test_report_refuses_two_runs_of_one_seed_in_one_row(tmp_path):
+    _fake_run(tmp_path, "patchail", 1, [1.0] * 4)  # a sweep's cartpole_swingup/patchail/seed1: row "patchail"
+    _fake_train_run(tmp_path / "patchail", seed=1, offset=0.0)  # a train run named patchail: the same row and seed
+    proc = subprocess.run(PATCHAIL + ["report", str(tmp_path)], capture_output=True, text=True, timeout=300)
+    assert proc.returncode != 0 and "Traceback" not in proc.stderr
+    err = proc.stderr.strip().splitlines()
+    assert len(err) == 1 and "are both seed 1 of cartpole_swingup patchail" in err[0]
+    assert str(tmp_path / "patchail") in err[0] and str(tmp_path / "cartpole_swingup" / "patchail" / "seed1") in err[0]
+    assert not (tmp_path / "report").exists() or not any((tmp_path / "report").iterdir())
+
+
+def test_sweeps_side_by_side_keep_their_folder_in_the_row_name(tmp_path):
+    from patchail.experiments.report import collect_runs
+
+    _fake_run(tmp_path / "methods", "patchail", 1, [1.0] * 4)
+    _fake_run(tmp_path / "pair", "patchail", 1, [1.0] * 4)
+    runs = {r.name: r.label for r in collect_runs(tmp_path)}
+    assert runs == {"methods/cartpole_swingup/patchail/seed1": "methods/patchail",
+                    "pair/cartpole_swingup/patchail/seed1": "pair/patchail"}
+
+
+def test_every_spread_is_the_sample_std_and_the_table_says_so(tmp_path):
+    from patchail.experiments.report import collect_runs, curve, group_runs, markdown_table, table_rows
+    from patchail.stats import mean_std
+
+    mean, std = mean_std([1.0, 2.0, 3.0, 4.0])
+    assert mean == 2.5 and std == pytest.approx((5 / 3) ** 0.5, rel=1e-12)  # Σ(x - 2.5)² = 5, over n - 1 = 3
+    assert np.isnan(mean_std([7.0])[1]) and np.isnan(mean_std([])[0])
+    for seed in (1, 2, 3):
+        _fake_run(tmp_path, "patchail", seed, [1.0] * 4)  # eval returns 10·frame/1000 + seed
+    g = group_runs(collect_runs(tmp_path))["cartpole_swingup", "patchail"]
+    frames, means, stds, n = curve(g)
+    np.testing.assert_allclose(stds, [1.0, 1.0, 1.0])  # seeds 1, 2, 3: sample std 1 (the population std is 0.816)
+    rows = table_rows(group_runs(collect_runs(tmp_path)), [2000])
+    assert rows[0]["std"] == pytest.approx(1.0)
+    md = markdown_table(rows, [2000], runs="3 runs under R")
+    head = md.splitlines()[0]
+    assert head.startswith("3 runs under R. ") and "sample std (ddof = 1)" in head
+    assert "brackets" not in head  # no cell at 2,000 frames has a paper value beside it

@@ -54,18 +54,27 @@ def minutes_at(frames: np.ndarray, train: dict[str, np.ndarray]) -> np.ndarray:
     return out / 60
 
 
+def sample_std(ev: dict[str, np.ndarray]) -> np.ndarray:
+    """The sample std (ddof = 1) of each evaluation's episodes.
+
+    The eval CSVs in docs/results/ were written when ``return_std`` was the population std
+    (ddof = 0); with n episodes the sample std is that times sqrt(n / (n - 1))."""
+    n = ev["episodes"]
+    return ev["return_std"] * np.sqrt(n / np.maximum(n - 1, 1))
+
+
 def curve(ax, x, ev, label, colour, marker="o", band=True, linestyle="-"):
     ax.plot(x, ev["return"], linestyle, color=colour, label=label, marker=marker, markersize=3.5, linewidth=1.6)
     if band:  # spread of the 5 evaluation episodes, not of seeds
-        ax.fill_between(x, ev["return"] - ev["return_std"], ev["return"] + ev["return_std"],
-                        color=colour, alpha=0.12, linewidth=0)
+        std = sample_std(ev)
+        ax.fill_between(x, ev["return"] - std, ev["return"] + std, color=colour, alpha=0.12, linewidth=0)
 
 
 def band_legend(ax, **kw):
     """The legend, with one entry saying what the shading is."""
     handles, labels = ax.get_legend_handles_labels()
     handles.append(matplotlib.patches.Patch(color="gray", alpha=0.25))
-    labels.append("± std of the 5 eval episodes")
+    labels.append("± sample std (ddof = 1) of the 5 eval episodes")
     ax.legend(handles, labels, **kw)
 
 

@@ -9,6 +9,7 @@ status 2, never a traceback. The flags of ``train`` and their choices come from 
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 from pathlib import Path
@@ -17,6 +18,7 @@ from patchail.agents.registry import make_config, make_config_with_sources
 from patchail.config import PRESETS, ConfigError, coerce, field_docs, field_types, literal_choices, train_flags
 from patchail.domains import domain_of, task_list
 from patchail.errors import PatchailError
+from patchail.stats import format_mean_std
 
 
 class UsageError(PatchailError):
@@ -332,7 +334,7 @@ def cmd_demos_record(args) -> int:
         demos = record_demos(args.task, factory, episodes=args.episodes, seed=args.seed, progress=progress)
     save_demos(demos, args.out)
     s = demos.summary()
-    print(f"{args.out}: {s['episodes']} episodes of {args.task}, return {s['return_mean']:.1f} ± {s['return_std']:.1f}")
+    print(f"{args.out}: {s['episodes']} episodes of {args.task}, return {format_mean_std(s['return_mean'], s['return_std'])}")
     return 0
 
 
@@ -349,7 +351,7 @@ def cmd_demos_import(args) -> int:
     save_demos(demos, args.out)
     s = demos.summary()
     print(f"{args.out}: {s['episodes']} pixel episodes of {args.task} imported from {args.file}, "
-          f"return {s['return_mean']:.1f} ± {s['return_std']:.1f}")
+          f"return {format_mean_std(s['return_mean'], s['return_std'])}")
     return 0
 
 
@@ -369,10 +371,10 @@ def cmd_demos_info(args) -> int:
     demos = load_demos(_demo_path(args), task=args.task)
     s = demos.summary()
     if args.json:
-        print(json.dumps(s, indent=2))
+        print(json.dumps({k: None if isinstance(v, float) and math.isnan(v) else v for k, v in s.items()}, indent=2))
         return 0
     print(f"{s['path']}\n  task {s['task']} ({s['kind']} demo, format v{s['format_version']}), camera {s['camera']}")
-    print(f"  {s['episodes']} episodes, return {s['return_mean']:.1f} ± {s['return_std']:.1f}, "
+    print(f"  {s['episodes']} episodes, return {format_mean_std(s['return_mean'], s['return_std'])}, "
           f"frames per episode {sorted(set(s['frames_per_episode']))}, actions: {'yes' if s['has_actions'] else 'no'}")
     print(f"  expert {s['expert'].get('kind')}, seed {s['seed']}, versions {s['versions']}")
     return 0

@@ -48,6 +48,7 @@ import numpy as np
 
 from patchail.errors import PatchailError
 from patchail.io import atomic_write_bytes
+from patchail.stats import mean_std
 
 FORMAT = "patchail-demos"
 FORMAT_VERSION = 1
@@ -131,8 +132,10 @@ class Demos:
         )
 
     def summary(self) -> dict[str, Any]:
-        """What ``patchail demos info --json`` prints."""
+        """What ``patchail demos info --json`` prints (``return_std``: the sample std over the
+        episodes; NaN, printed as JSON ``null``, for one episode)."""
         returns = self.episode_returns()
+        mean, std = mean_std(returns)  # std: the sample std over the episodes (NaN for one episode)
         if self.kind == "atari":  # emulator frames, frame_skip per agent step
             per_episode = self.episode_steps * int(self.meta["env"]["frame_skip"])
         else:
@@ -142,8 +145,8 @@ class Demos:
             "task": self.task,
             "kind": self.kind,
             "episodes": self.num_episodes,
-            "return_mean": float(np.mean(returns)),
-            "return_std": float(np.std(returns)),
+            "return_mean": mean,
+            "return_std": std,
             "returns": [float(r) for r in returns],
             "frames_per_episode": [int(n) for n in per_episode],
             "has_actions": self.has_actions,

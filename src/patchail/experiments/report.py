@@ -3,6 +3,12 @@
 Works on partial results: a cell counts only the seeds whose ``eval.csv`` has a row at exactly
 the requested frame (``n=k/K`` marks missing seeds; ``—`` marks a cell no seed reached), and a
 curve point averages the seeds that reached it. Nothing is interpolated or invented.
+
+Runs are named by their directory. A sweep's run ``[PREFIX/]TASK/LABEL/seedS`` is seed S of the row
+``[PREFIX/]LABEL``; any other run directory is a row of its own, named by its path under the results
+directory. Two runs that would be the same seed of the same row are refused, and two rows that hold
+the same experiment (the same config, seed included) are named in a warning. Every ``±`` is the
+sample std over seeds (ddof = 1, :mod:`patchail.stats`).
 """
 
 from __future__ import annotations
@@ -14,6 +20,8 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import sys
+
 import numpy as np
 
 from patchail.config import RL
@@ -22,18 +30,24 @@ from patchail.experiments.paper_table import PAPER, SOURCE, paper_value
 from patchail.experiments.sweep import run_status
 from patchail.io import atomic_write_bytes, read_csv
 from patchail.rundir import CONFIG_NAME, RunDir
+from patchail.stats import SPREAD, mean_std
 
 
 class ReportError(PatchailError, ValueError):
     """Nothing to report; one line naming the directory."""
 
 
+#: config keys that do not change what a run computes: two runs differing only in these are one experiment
+_NOT_THE_EXPERIMENT = ("num_threads", "device", "max_minutes", "frames", "stop_return")
+
+
 @dataclass
 class Run:
     path: Path
+    name: str  # the run's directory under the results directory ("." for the results directory itself)
     task: str
     method: str
-    label: str  # method, plus the sweep variant if any
+    label: str  # its row: the sweep's method[+variant] part with any folders above the task, or its directory
     seed: int
     frames_target: int
     evals: dict[int, float]  # frame -> mean eval return
@@ -41,6 +55,7 @@ class Run:
     elapsed_s: float
     state: str
     similarity: dict[int, float] = field(default_factory=dict)  # frame -> mean Sim (PatchAIL-W/-B only)
+    config: dict = field(default_factory=dict, repr=False)
 
 
 @dataclass
@@ -69,13 +84,8 @@ def collect_runs(results: str | Path) -> list[Run]:
         except json.JSONDecodeError:
             continue
         method = cfg.get("method", RL)
-        # a sweep's layout is task/method[+variant]/seedS (RunSpec.name): its middle part labels the run
         parts = run.relative_to(results).parts
-        task_parts = tuple(cfg["task"].split("/"))  # an Atari game by ROM name, atari/<Game>, is two parts
-        k = len(task_parts)
-        in_sweep_layout = (len(parts) >= k + 2 and parts[-2 - k:-2] == task_parts
-                           and parts[-1] == f"seed{cfg['seed']}")
-        label = parts[-2] if in_sweep_layout else method
+        label = run_label(parts, cfg["task"], int(cfg["seed"]), method)
         evals = {}
         for row in read_csv(RunDir(run).eval_log):
             try:
@@ -85,9 +95,45 @@ def collect_runs(results: str | Path) -> list[Run]:
         train = read_csv(RunDir(run).train_log)
         elapsed = float(train[-1]["elapsed_s"]) if train and train[-1].get("elapsed_s") else float("nan")
         frame = max([*evals, *(int(r["frame"]) for r in train if r.get("frame"))], default=0)
-        runs.append(Run(run, cfg["task"], method, label, int(cfg["seed"]), int(cfg["frames"]), evals, frame,
-                        elapsed, run_status(run), _similarity(method, train)))
+        runs.append(Run(run, "/".join(parts) or ".", cfg["task"], method, label, int(cfg["seed"]),
+                        int(cfg["frames"]), evals, frame, elapsed, run_status(run), _similarity(method, train), cfg))
     return runs
+
+
+def run_label(parts: tuple[str, ...], task: str, seed: int, method: str) -> str:
+    """The row of a run at ``parts`` (its directory under the results directory).
+
+    A sweep's layout is ``[prefix/]task/method[+variant]/seedS`` (RunSpec.name): the row is
+    ``[prefix/]method[+variant]``, so sweeps kept side by side under one directory stay apart. Any
+    other run is a row of its own, named by its directory (its method if it is the results
+    directory itself)."""
+    task_parts = tuple(task.split("/"))  # an Atari game by ROM name, atari/<Game>, is two parts
+    k = len(task_parts)
+    if len(parts) >= k + 2 and parts[-2 - k:-2] == task_parts and parts[-1] == f"seed{seed}":
+        return "/".join((*parts[:-2 - k], parts[-2]))
+    return "/".join(parts) or method
+
+
+def check_duplicates(runs: list[Run], warn=None) -> None:
+    """Refuse two runs that would be the same seed of one row; warn about two rows holding the same
+    experiment (equal configs but for :data:`_NOT_THE_EXPERIMENT`), which a reader would take for
+    two settings."""
+    seen: dict[tuple[str, str, int], Run] = {}
+    for r in runs:
+        other = seen.setdefault((r.task, r.label, r.seed), r)
+        if other is not r:
+            raise ReportError(f"{other.path} and {r.path} are both seed {r.seed} of {r.task} {r.label}: "
+                              "move one of them out of the results directory, or report each directory alone")
+    warn = warn or (lambda line: print(line, file=sys.stderr))
+    by_experiment: dict[str, list[Run]] = {}
+    for r in runs:
+        key = json.dumps({k: v for k, v in r.config.items() if k not in _NOT_THE_EXPERIMENT}, sort_keys=True)
+        by_experiment.setdefault(key, []).append(r)
+    for same in by_experiment.values():
+        if len({r.label for r in same}) > 1:
+            names = ", ".join(r.name for r in same)
+            warn(f"warning: {names} are the same experiment ({same[0].task} {same[0].method} seed {same[0].seed}, "
+                 "equal configs) in different rows; the table shows each row apart")
 
 
 def _similarity(method: str, train: list[dict[str, str]]) -> dict[int, float]:
@@ -116,10 +162,6 @@ def group_runs(runs: list[Run]) -> dict[tuple[str, str], Group]:
     return groups
 
 
-def _mean_std(values: list[float]) -> tuple[float, float]:
-    return float(np.mean(values)), float(np.std(values))
-
-
 # ---------------------------------------------------------------------- table
 def table_rows(groups: dict[tuple[str, str], Group], at: list[int]) -> list[dict]:
     """Long-format cells: one per (task, label, frames)."""
@@ -127,7 +169,7 @@ def table_rows(groups: dict[tuple[str, str], Group], at: list[int]) -> list[dict
     for (task, label), g in sorted(groups.items()):
         for frames in at:
             values = g.at(frames)
-            mean, std = _mean_std(values) if values else (math.nan, math.nan)
+            mean, std = mean_std(values)  # NaN std for one seed, NaN both for none
             paper = paper_value(task, g.method, frames)  # the method at the paper's settings
             rows.append({"task": task, "method": label, "base_method": g.method, "frames": frames,
                          "mean": mean, "std": std, "seeds": len(values), "seeds_total": len(g.runs),
@@ -137,13 +179,28 @@ def table_rows(groups: dict[tuple[str, str], Group], at: list[int]) -> list[dict
     return rows
 
 
-def markdown_table(rows: list[dict], at: list[int]) -> str:
+def table_header(rows: list[dict], at: list[int], runs: str = "") -> str:
+    """What the table holds, in one paragraph: the statistic, the spread, the marks it uses."""
+    brackets = any(not math.isnan(r["paper_mean"]) for r in rows)
+    paper_after = bool(sorted({f for (_, _, f) in PAPER} - set(at)))
+    text = ((f"{runs}. " if runs else "")
+            + "Eval return (the true reward) at each frame count below: per row, the mean over seeds of each "
+            f"run's evaluation at exactly that frame, ± the {SPREAD} over seeds. A row is a method, or a "
+            "sweep's method+variant, named by its directory. Best of ours per task in bold; `n=k/K`: only k of "
+            "K seeds reached that frame; a single seed's value has no ±; `—`: no seed reached it.")
+    if brackets:
+        text += f" In brackets: the paper's value at that frame for the method at its default settings ({SOURCE})."
+    if paper_after:
+        text += " The paper's own rows at its budgets follow, with the ± it prints."
+    return text
+
+
+def markdown_table(rows: list[dict], at: list[int], runs: str = "") -> str:
+    """The table of :func:`table_rows`; ``runs`` (say ``"6 runs under results/"``) opens its header."""
     labels = sorted({r["method"] for r in rows})
     tasks = sorted({r["task"] for r in rows})
     cell = {(r["task"], r["method"], r["frames"]): r for r in rows}
-    lines = [f"Eval return, mean ± std over seeds (ours); in brackets the paper's value for the method at its "
-             f"default settings ({SOURCE}). Best of ours per row in bold; `n=k/K`: only k of K seeds reached "
-             "that frame, and a single value has no ± std; `—`: none did.", ""]
+    lines = [table_header(rows, at, runs), ""]
     for frames in at:
         lines += [f"### {frames:,} frames", "", "| task | " + " | ".join(labels) + " |",
                   "|---|" + "---|" * len(labels)]
@@ -209,16 +266,17 @@ def csv_table(rows: list[dict]) -> str:
 # ---------------------------------------------------------------------- curves
 def curve(g: Group, series: str = "evals") -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """``(frames, mean, std, n)`` over the seeds that reached each frame of ``series`` (``evals``,
-    or ``similarity``)."""
+    or ``similarity``); ``std`` is the sample std (ddof = 1)."""
     frames = sorted({f for r in g.runs for f in getattr(r, series)})
     vals = [[getattr(r, series)[f] for r in g.runs if f in getattr(r, series)] for f in frames]
-    return (np.array(frames), np.array([np.mean(v) for v in vals]), np.array([np.std(v) for v in vals]),
+    stats = [mean_std(v) for v in vals]  # the sample std; NaN (no band) where one seed got there
+    return (np.array(frames), np.array([m for m, _ in stats]), np.array([sd for _, sd in stats]),
             np.array([len(v) for v in vals]))
 
 
 def task_figure(task: str, groups: list[Group], series: str = "evals"):
-    """One task's curves (mean ± std shaded, one colour per method): eval returns with the
-    paper's expert return dashed, or the similarity of PatchAIL-W/-B (App. B.4)."""
+    """One task's curves, one colour per row: the mean over seeds, ± the sample std shaded. Eval
+    returns with the paper's expert return dashed, or the similarity of PatchAIL-W/-B (App. B.4)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -240,7 +298,7 @@ def task_figure(task: str, groups: list[Group], series: str = "evals"):
     ax.set_ylabel("eval return (true reward)" if series == "evals" else "similarity to the expert (Sim)")
     ax.set_title(task if series == "evals" else f"{task}: similarity over training")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, title=f"mean over seeds, shaded ± {SPREAD}", title_fontsize=8)
     return fig
 
 
@@ -265,13 +323,13 @@ def runs_summary(runs: list[Run], at: list[int] | None = None) -> str:
             "best", "last eval"]
     lines = ["Runs: " + ", ".join(f"{v} {k}" for k, v in sorted(counts.items())), "",
              "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for r in sorted(runs, key=lambda r: str(r.path)):
+    for r in sorted(runs, key=lambda r: r.name):
         fps = r.frame / r.elapsed_s if r.elapsed_s and r.elapsed_s == r.elapsed_s and r.elapsed_s > 0 else math.nan
         last = f"{r.evals[max(r.evals)]:.1f}" if r.evals else "–"
         # the earliest frame wins a tie, so "best (frame)" says when the run first got there
         best_frame = max(sorted(r.evals), key=lambda f: r.evals[f]) if r.evals else None
         best = f"{r.evals[best_frame]:.1f} ({_frames_label(best_frame)})" if r.evals else "–"
-        cells = [f"{r.task}/{r.label}/seed{r.seed}", r.state, str(r.frame), str(r.frames_target),
+        cells = [r.name, r.state, str(r.frame), str(r.frames_target),
                  f"{r.elapsed_s / 60:.1f}", f"{fps:.0f}", *(f"{r.evals[f]:.1f}" if f in r.evals else "–" for f in at),
                  best, last]
         lines.append("| " + " | ".join(cells) + " |")
@@ -298,6 +356,7 @@ def write_report(results: str | Path, out: str | Path | None = None, at: list[in
     out.mkdir(parents=True, exist_ok=True)
     if not at:
         at = sorted({max(r.frames_target for r in runs)})
+    check_duplicates(runs)
     groups = group_runs(runs)
     written = []
 
@@ -317,7 +376,7 @@ def write_report(results: str | Path, out: str | Path | None = None, at: list[in
             put(f"similarity_{stem}.png", png)
             put(f"similarity_{stem}.svg", svg)
     rows = table_rows(groups, at)
-    put("table.md", markdown_table(rows, at).encode())
+    put("table.md", markdown_table(rows, at, runs=f"{len(runs)} runs under {results}").encode())
     put("table.csv", csv_table(rows).encode())
     put("runs.md", runs_summary(runs, at).encode())
     return {"out": str(out), "files": written, "runs": len(runs), "rows": rows}

@@ -2,9 +2,10 @@
 
 The run directory's files are :class:`~patchail.rundir.RunDir`'s: ``config.json``,
 ``status.json``, ``train.csv`` (``frame, step, episode, fps, elapsed_s, episode_return`` and
-averaged metrics), ``eval.csv`` (``frame, step, return, return_std, episodes``: the true return
-of the evaluation), ``tb/``, ``replay/`` and the last two checkpoints (networks, optimizers,
-replay counters, random states: everything needed to continue exactly), written at episode ends.
+averaged metrics), ``eval.csv`` (``frame, step, return, return_std, episodes``: the mean true
+return of the evaluation's episodes and their sample std, ddof = 1), ``tb/``, ``replay/`` and the
+last two checkpoints (networks, optimizers, replay counters, random states: everything needed to
+continue exactly), written at episode ends.
 
 Running the same configuration with the same directory again resumes from the checkpoint.
 """
@@ -30,6 +31,8 @@ from patchail.errors import PatchailError
 from patchail.hardware import keep_freed_memory
 from patchail.io import CSVLog
 from patchail.rundir import LOCK_NAME, REPLAY_DIR, RunDir, RunDirError, write_error  # noqa: F401
+from patchail.stats import mean_std
+
 #: Keys that may differ when resuming: training longer is allowed, and so is another thread count.
 RESUMABLE_CHANGES = ("frames", "stop_return", "max_minutes", "num_threads")
 
@@ -311,8 +314,9 @@ class Trainer:
                 done = terminated or truncated
             returns.append(total)
         self.agent.train(True)
-        result = {"frame": self.c.frame, "step": self.c.step, "return": float(np.mean(returns)),
-                  "return_std": float(np.std(returns)), "episodes": len(returns)}
+        mean, std = mean_std(returns)  # the sample std over the episodes: NaN for one episode
+        result = {"frame": self.c.frame, "step": self.c.step, "return": mean, "return_std": std,
+                  "episodes": len(returns)}
         self.eval_log.write(result)
         self.tb.add_scalar("eval/return", result["return"], self.c.frame)
         self.c.last_eval_return, self.c.last_eval_frame = result["return"], self.c.frame
