@@ -28,7 +28,7 @@ RESULTS, IMAGES = DOCS / "results", DOCS / "images"
 PAPER_EXPERT = 859.0  # the paper's DrQ-v2 expert on cartpole_swingup, Table 1
 DEMOS_RETURN = 780.7  # the bundled demos (scripted swing-up + LQR), docs/demos.md
 FREEWAY_DEMOS = 27.2  # the bundled Freeway demos, docs/demos.md
-FREEWAY_ALWAYS_UP = 22  # a policy that only presses UP, measured on this protocol
+FREEWAY_ALWAYS_UP = 21.3  # `patchail reference --task freeway --policy always-up --evaluations 10`
 BUDGET_MIN = 90  # --minutes of benchmarks/learning_check.sh
 
 # one colour per method, the same in every figure
@@ -221,7 +221,7 @@ def freeway() -> None:
         ax.axhline(FREEWAY_DEMOS, color="tab:brown", linestyle="--", linewidth=1,
                    label=f"bundled demos ({FREEWAY_DEMOS})")
         ax.axhline(FREEWAY_ALWAYS_UP, color="gray", linestyle=":", linewidth=1,
-                   label=f"always UP (about {FREEWAY_ALWAYS_UP})")
+                   label=f"always UP ({FREEWAY_ALWAYS_UP}, 3-game evaluations)")
         style(ax)
         ax.set_ylim(0, 34)
         ax.set_xlim(0, 404_000)

@@ -35,6 +35,11 @@ def _parse_sets(items: list[str]) -> dict:
     return out
 
 
+def _nan_to_null(summary: dict) -> dict:
+    """``summary`` for strict JSON: a NaN (the spread of one value) becomes ``null``."""
+    return {k: None if isinstance(v, float) and math.isnan(v) else v for k, v in summary.items()}
+
+
 def default_preset() -> str:
     """``paper`` where torch sees a CUDA GPU, else ``cpu`` (the reduction that fits 2 CPU cores)."""
     from patchail.hardware import cuda_available
@@ -223,6 +228,33 @@ def cmd_report(args) -> int:
     return 0
 
 
+def cmd_reference(args) -> int:
+    import json
+
+    from patchail.config import RL
+    from patchail.experiments.reference import evaluate_reference
+
+    preset = args.preset or default_preset()
+    cfg = make_config(preset, task=args.task, method=RL, seed=args.seed, **_parse_sets(args.set))
+    results = []
+    for policy in args.policy:
+        results.append(evaluate_reference(cfg, policy, evaluations=args.evaluations).summary())
+    if args.json:  # strict JSON: a spread of one value (NaN) is null
+        print(json.dumps([_nan_to_null(r) for r in results], indent=2))
+        return 0
+    n = cfg.eval_episodes
+    print(f"{args.task}, preset {preset}, seed {args.seed}: {args.evaluations} evaluation(s) of {n} episode(s) "
+          f"each, the protocol of `patchail rl/train` (± is the sample std, ddof = 1)")
+    print(f"| policy | episodes | return per episode | min-max | mean of an evaluation ({n} episodes) | min-max |")
+    print("|---|---|---|---|---|---|")
+    for r in results:
+        print(f"| {r['policy']} | {r['episodes']} | {format_mean_std(r['return_mean'], r['return_std'])} | "
+              f"{r['return_min']:.1f}-{r['return_max']:.1f} | "
+              f"{format_mean_std(r['evaluation_mean'], r['evaluation_std'])} | "
+              f"{r['evaluation_min']:.1f}-{r['evaluation_max']:.1f} |")
+    return 0
+
+
 def cmd_config(args) -> int:
     cfg, sources = make_config_with_sources(args.preset, method=args.method, task=args.task, **_parse_sets(args.set))
     from patchail.config import TASK_PRESET_CHANGES, task_preset_changes
@@ -371,7 +403,7 @@ def cmd_demos_info(args) -> int:
     demos = load_demos(_demo_path(args), task=args.task)
     s = demos.summary()
     if args.json:
-        print(json.dumps({k: None if isinstance(v, float) and math.isnan(v) else v for k, v in s.items()}, indent=2))
+        print(json.dumps(_nan_to_null(s), indent=2))
         return 0
     print(f"{s['path']}\n  task {s['task']} ({s['kind']} demo, format v{s['format_version']}), camera {s['camera']}")
     print(f"  {s['episodes']} episodes, return {format_mean_std(s['return_mean'], s['return_std'])}, "
@@ -453,6 +485,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--at", help="frames of the table columns, e.g. 500000,1000000 (default: the runs' budget)")
     p.add_argument("--out", type=Path, help="output directory (default RESULTS/report)")
     p.set_defaults(func=cmd_report)
+    p = sub.add_parser("reference", help="score fixed policies (always UP, uniform random) by the evaluation "
+                                         "protocol of a run: the levels a learning curve must beat")
+    p.add_argument("--task", required=True, help=f"task: {task_list()}")
+    p.add_argument("--policy", nargs="+", required=True,
+                   help="random, always-<ACTION> (an Atari game's action: always-up) or zero (continuous control)")
+    p.add_argument("--preset", choices=sorted(PRESETS),
+                   help="preset whose evaluation protocol is used (default: paper with a CUDA GPU, else cpu)")
+    p.add_argument("--seed", type=int, default=1, help="the run seed whose evaluation seeds are used (default 1)")
+    p.add_argument("--evaluations", type=int, default=1,
+                   help="evaluations to play, at frames 0, eval_every_frames, ... (default 1)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a config key "
+                   "(eval_episodes=30: one evaluation of 30 games)")
+    p.add_argument("--json", action="store_true", help="print every episode's return as JSON")
+    p.set_defaults(func=cmd_reference)
     p = sub.add_parser("expert", help="build an expert for a task from the true reward")
     p.add_argument("--task", required=True)
     p.add_argument("--out", type=Path, help="expert directory (default runs/experts/<task>)")

@@ -32,6 +32,7 @@ from patchail.hardware import keep_freed_memory
 from patchail.io import CSVLog
 from patchail.rundir import LOCK_NAME, REPLAY_DIR, RunDir, RunDirError, write_error  # noqa: F401
 from patchail.stats import mean_std
+from patchail.training.evaluation import env_kwargs, make_eval_env, play_episodes
 
 #: Keys that may differ when resuming: training longer is allowed, and so is another thread count.
 RESUMABLE_CHANGES = ("frames", "stop_return", "max_minutes", "num_threads")
@@ -134,11 +135,8 @@ class Trainer:
         torch.set_num_threads(cfg.num_threads)
         if cfg.keep_freed_memory:
             keep_freed_memory()
-        env_kwargs = dict(action_repeat=cfg.action_repeat, frame_stack=cfg.frame_stack,
-                          image_size=cfg.image_size, fast_render=cfg.fast_render, obs_type=cfg.obs_type,
-                          max_episode_steps=cfg.max_episode_steps)
-        self.env = make_env(cfg.task, seed=cfg.seed, **env_kwargs)
-        self.eval_env = make_env(cfg.task, seed=cfg.seed + 10_000, **env_kwargs)
+        self.env = make_env(cfg.task, seed=cfg.seed, **env_kwargs(cfg))
+        self.eval_env = make_eval_env(cfg)
         obs_shape = self.env.observation_space.shape
         # continuous: actions in [-1, 1]^A; discrete (Atari): n actions, stored as an index
         self.discrete = isinstance(self.env.action_space, spaces.Discrete)
@@ -301,18 +299,10 @@ class Trainer:
         return action
 
     def evaluate(self) -> dict[str, float]:
-        """Mean true return of ``eval_episodes`` deterministic episodes (seeded by the eval index)."""
-        returns = []
+        """Mean true return of ``eval_episodes`` deterministic episodes (:mod:`.evaluation`)."""
         self.agent.train(False)
-        for ep in range(self.cfg.eval_episodes):
-            seed = int(np.random.SeedSequence([self.cfg.seed, self.c.frame, ep]).generate_state(1)[0])
-            obs, _ = self.eval_env.reset(seed=seed)
-            total, done = 0.0, False
-            while not done:
-                obs, reward, terminated, truncated, _ = self.eval_env.step(self.act(obs, eval_mode=True))
-                total += reward
-                done = terminated or truncated
-            returns.append(total)
+        returns = play_episodes(self.eval_env, lambda obs: self.act(obs, eval_mode=True), self.cfg.seed,
+                                self.c.frame, self.cfg.eval_episodes)
         self.agent.train(True)
         mean, std = mean_std(returns)  # the sample std over the episodes: NaN for one episode
         result = {"frame": self.c.frame, "step": self.c.step, "return": mean, "return_std": std,

@@ -1,0 +1,100 @@
+"""``patchail reference``: fixed policies scored by a run's own evaluation protocol.
+
+A learning curve means something only beside what no learning gets. On Freeway a policy that
+always presses UP crosses the road about 21-23 times a game without looking at the screen, so a
+greedy evaluation at that level does not show that anything was learned. This module plays such
+reference policies through :func:`patchail.training.evaluation.play_episodes`, on the evaluation
+environment and seeds a run of the same preset and seed would use: ``evaluations`` evaluations of
+the preset's ``eval_episodes`` episodes each, at frames 0, ``eval_every_frames``, ... .
+
+Policies: ``random`` (uniform over the actions, from the seed), ``always-<ACTION>`` for an Atari
+game (``always-up``: the ALE action ``UP`` every step), ``zero`` for continuous control.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import numpy as np
+
+from patchail.config import Config
+from patchail.errors import PatchailError
+from patchail.stats import mean_std
+
+
+class ReferenceError(PatchailError, ValueError):
+    """A policy name that does not fit the task; one line naming the choices."""
+
+
+@dataclass(frozen=True)
+class ReferenceResult:
+    """The scores of one reference policy: ``evaluations[i]`` holds the returns of evaluation i."""
+
+    task: str
+    policy: str
+    seed: int
+    frames: list[int]  # the frame each evaluation stands in for
+    evaluations: list[list[float]]
+
+    @property
+    def episodes(self) -> list[float]:
+        return [r for ev in self.evaluations for r in ev]
+
+    @property
+    def evaluation_means(self) -> list[float]:
+        """What each evaluation's ``eval.csv`` row would read."""
+        return [float(np.mean(ev)) for ev in self.evaluations]
+
+    def summary(self) -> dict[str, Any]:
+        ep_mean, ep_std = mean_std(self.episodes)
+        ev_mean, ev_std = mean_std(self.evaluation_means)
+        return {"task": self.task, "policy": self.policy, "seed": self.seed, "episodes": len(self.episodes),
+                "per_evaluation": len(self.evaluations[0]) if self.evaluations else 0,
+                "return_mean": ep_mean, "return_std": ep_std,  # over every episode (sample std)
+                "return_min": float(min(self.episodes)), "return_max": float(max(self.episodes)),
+                "evaluation_mean": ev_mean, "evaluation_std": ev_std,  # of the evaluation means (sample std)
+                "evaluation_min": float(min(self.evaluation_means)),
+                "evaluation_max": float(max(self.evaluation_means)),
+                "frames": self.frames, "evaluations": self.evaluations}
+
+
+def reference_policy(name: str, env, seed: int) -> Callable[[np.ndarray], Any]:
+    """The policy ``name`` for ``env`` (observation -> action)."""
+    from gymnasium import spaces
+
+    space = env.action_space
+    discrete = isinstance(space, spaces.Discrete)
+    if name == "random":
+        rng = np.random.default_rng(seed)
+        if discrete:
+            return lambda obs: int(rng.integers(space.n))
+        return lambda obs: rng.uniform(-1.0, 1.0, size=space.shape).astype(np.float32)
+    if name == "zero" and not discrete:
+        return lambda obs: np.zeros(space.shape, dtype=np.float32)
+    if name.startswith("always-") and discrete and hasattr(env, "actions"):
+        names = [a.name.lower() for a in env.actions]  # the game's minimal action set, in index order
+        wanted = name.removeprefix("always-").replace("-", "")
+        if wanted in names:
+            index = names.index(wanted)
+            return lambda obs: index
+        raise ReferenceError(f"{env.task} has no action {wanted.upper()!r}; its actions: "
+                             + ", ".join(n.upper() for n in names))
+    choices = ["random", *(["always-<ACTION>"] if discrete else ["zero"])]
+    raise ReferenceError(f"unknown reference policy {name!r} for this task; choices: {', '.join(choices)}")
+
+
+def evaluate_reference(cfg: Config, policy: str, evaluations: int = 1) -> ReferenceResult:
+    """Score ``policy`` as a run of ``cfg`` would be scored over its first ``evaluations`` evaluations."""
+    from patchail.training.evaluation import make_eval_env, play_episodes
+
+    if evaluations < 1:
+        raise ReferenceError(f"--evaluations must be at least 1, got {evaluations}")
+    env = make_eval_env(cfg)
+    try:
+        act = reference_policy(policy, env, cfg.seed)
+        frames = [i * cfg.eval_every_frames for i in range(evaluations)]
+        scores = [play_episodes(env, act, cfg.seed, frame, cfg.eval_episodes) for frame in frames]
+    finally:
+        env.close()
+    return ReferenceResult(cfg.task, policy, cfg.seed, frames, scores)
