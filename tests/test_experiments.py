@@ -413,3 +413,25 @@ def test_every_spread_is_the_sample_std_and_the_table_says_so(tmp_path):
     head = md.splitlines()[0]
     assert head.startswith("3 runs under R. ") and "sample std (ddof = 1)" in head
     assert "brackets" not in head  # no cell at 2,000 frames has a paper value beside it
+
+
+def test_report_tabulates_each_finished_runs_last_evaluations(tmp_path):
+    from patchail.rundir import RunDir
+
+    for seed in (1, 2, 3):
+        run = _fake_run(tmp_path, "patchail", seed, [1.0] * 4)  # evals 0, 10, 20 plus the seed
+        if seed < 3:
+            RunDir(run).write_status("done", 2000)  # seed 3 is still partial
+    rep = write_report(tmp_path, out=tmp_path / "rep", at=[2000], last=2)
+    (final,) = [r for r in rep["rows"] if r["frames"] == "last2"]
+    # seed 1: mean(11, 21) = 16; seed 2: mean(12, 22) = 17; seed 3 is not finished
+    assert final["mean"] == pytest.approx(16.5) and final["std"] == pytest.approx(0.5 ** 0.5)
+    assert final["seeds"] == 2 and final["seeds_total"] == 3
+    md = (tmp_path / "rep" / "table.md").read_text()
+    assert "### Final: each finished run's mean of its last 2 evaluations" in md and "**16.5 ± 0.7** (n=2/3)" in md
+    assert "averages each finished run's last 2 evaluations first" in md.splitlines()[0]
+    runs_md = (tmp_path / "rep" / "runs.md").read_text()
+    assert "| mean of last 2 |" in runs_md
+    row = next(ln for ln in runs_md.splitlines() if ln.startswith("| cartpole_swingup/patchail/seed3 |"))
+    assert row.rstrip(" |").endswith("18.0")  # mean(13, 23): the column shows it for a partial run too
+    assert "last2" in (tmp_path / "rep" / "table.csv").read_text()

@@ -222,7 +222,7 @@ def cmd_report(args) -> int:
     from patchail.experiments.report import write_report
 
     at = [int(float(v)) for v in args.at.split(",")] if args.at else None
-    rep = write_report(args.results, out=args.out, at=at)
+    rep = write_report(args.results, out=args.out, at=at, last=args.last)
     print(f"{rep['runs']} runs; wrote {', '.join(rep['files'])} to {rep['out']}")
     print((Path(rep["out"]) / "table.md").read_text())
     return 0
@@ -484,6 +484,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("results", type=Path, help="results directory of a sweep (or any directory of runs)")
     p.add_argument("--at", help="frames of the table columns, e.g. 500000,1000000 (default: the runs' budget)")
     p.add_argument("--out", type=Path, help="output directory (default RESULTS/report)")
+    p.add_argument("--last", type=int, default=0, metavar="N",
+                   help="also tabulate each finished run's mean of its last N evaluations (its final return)")
     p.set_defaults(func=cmd_report)
     p = sub.add_parser("reference", help="score fixed policies (always UP, uniform random) by the evaluation "
                                          "protocol of a run: the levels a learning curve must beat")

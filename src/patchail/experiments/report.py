@@ -57,6 +57,11 @@ class Run:
     similarity: dict[int, float] = field(default_factory=dict)  # frame -> mean Sim (PatchAIL-W/-B only)
     config: dict = field(default_factory=dict, repr=False)
 
+    def last(self, n: int) -> float | None:
+        """The mean of the run's last ``n`` evaluations, or None where it has fewer."""
+        frames = sorted(self.evals)[-n:]
+        return float(np.mean([self.evals[f] for f in frames])) if n > 0 and len(frames) == n else None
+
 
 @dataclass
 class Group:
@@ -67,6 +72,10 @@ class Group:
 
     def at(self, frame: int) -> list[float]:
         return [r.evals[frame] for r in self.runs if frame in r.evals]
+
+    def last(self, n: int) -> list[float]:
+        """Each finished run's mean of its last ``n`` evaluations (the runs' final return)."""
+        return [v for r in self.runs if r.state == "finished" and (v := r.last(n)) is not None]
 
 
 def file_name(task: str) -> str:
@@ -163,14 +172,22 @@ def group_runs(runs: list[Run]) -> dict[tuple[str, str], Group]:
 
 
 # ---------------------------------------------------------------------- table
-def table_rows(groups: dict[tuple[str, str], Group], at: list[int]) -> list[dict]:
-    """Long-format cells: one per (task, label, frames)."""
+def last_label(n: int) -> str:
+    """The ``frames`` of a table cell that holds each finished run's mean of its last ``n`` evaluations."""
+    return f"last{n}"
+
+
+def table_rows(groups: dict[tuple[str, str], Group], at: list[int], last: int = 0) -> list[dict]:
+    """Long-format cells: one per (task, label, frames), then, with ``last``, one per (task, label)
+    of each finished run's mean of its last ``last`` evaluations (``frames`` = ``last<n>``)."""
     rows = []
+    columns: list[int | str] = [*at, *([last_label(last)] if last > 0 else [])]
     for (task, label), g in sorted(groups.items()):
-        for frames in at:
-            values = g.at(frames)
+        for frames in columns:
+            values = g.at(frames) if isinstance(frames, int) else g.last(last)
             mean, std = mean_std(values)  # NaN std for one seed, NaN both for none
-            paper = paper_value(task, g.method, frames)  # the method at the paper's settings
+            # the method at the paper's settings (no paper value for a last-n cell)
+            paper = paper_value(task, g.method, frames) if isinstance(frames, int) else None
             rows.append({"task": task, "method": label, "base_method": g.method, "frames": frames,
                          "mean": mean, "std": std, "seeds": len(values), "seeds_total": len(g.runs),
                          "paper_mean": paper[0] if paper else math.nan,
@@ -188,6 +205,10 @@ def table_header(rows: list[dict], at: list[int], runs: str = "") -> str:
             f"run's evaluation at exactly that frame, ± the {SPREAD} over seeds. A row is a method, or a "
             "sweep's method+variant, named by its directory. Best of ours per task in bold; `n=k/K`: only k of "
             "K seeds reached that frame; a single seed's value has no ±; `—`: no seed reached it.")
+    last = next((r["frames"] for r in rows if isinstance(r["frames"], str)), None)
+    if last:
+        text += (f" The final section averages each finished run's last {last.removeprefix('last')} "
+                 "evaluations first; its `n=k/K` counts the finished runs.")
     if brackets:
         text += f" In brackets: the paper's value at that frame for the method at its default settings ({SOURCE})."
     if paper_after:
@@ -195,15 +216,16 @@ def table_header(rows: list[dict], at: list[int], runs: str = "") -> str:
     return text
 
 
-def markdown_table(rows: list[dict], at: list[int], runs: str = "") -> str:
+def markdown_table(rows: list[dict], at: list[int], runs: str = "", last: int = 0) -> str:
     """The table of :func:`table_rows`; ``runs`` (say ``"6 runs under results/"``) opens its header."""
     labels = sorted({r["method"] for r in rows})
     tasks = sorted({r["task"] for r in rows})
     cell = {(r["task"], r["method"], r["frames"]): r for r in rows}
     lines = [table_header(rows, at, runs), ""]
-    for frames in at:
-        lines += [f"### {frames:,} frames", "", "| task | " + " | ".join(labels) + " |",
-                  "|---|" + "---|" * len(labels)]
+    for frames in [*at, *([last_label(last)] if last > 0 else [])]:
+        title = (f"### {frames:,} frames" if isinstance(frames, int) else
+                 f"### Final: each finished run's mean of its last {last} evaluations")
+        lines += [title, "", "| task | " + " | ".join(labels) + " |", "|---|" + "---|" * len(labels)]
         for task in tasks:
             present = [cell[task, m, frames] for m in labels if (task, m, frames) in cell]
             best = max((c["mean"] for c in present if c["seeds"]), default=None)
@@ -312,26 +334,29 @@ def plot_task(task: str, groups: list[Group], series: str = "evals") -> tuple[by
 
 
 # ---------------------------------------------------------------------- summary
-def runs_summary(runs: list[Run], at: list[int] | None = None) -> str:
+def runs_summary(runs: list[Run], at: list[int] | None = None, last: int = 0) -> str:
     """One row per run: state, frames, wall time, frames/s, its eval return at each ``at`` frame
-    (``–`` where it has no eval row there), its best eval with the frame, and its last eval."""
+    (``–`` where it has no eval row there), its best eval with the frame, its last eval, and with
+    ``last`` the mean of its last ``last`` evaluations."""
     at = list(at or [])
     counts: dict[str, int] = {}
     for r in runs:
         counts[r.state] = counts.get(r.state, 0) + 1
     head = ["run", "state", "frames", "target", "wall min", "frames/s", *(_frames_label(f) for f in at),
-            "best", "last eval"]
+            "best", "last eval", *([f"mean of last {last}"] if last > 0 else [])]
     lines = ["Runs: " + ", ".join(f"{v} {k}" for k, v in sorted(counts.items())), "",
              "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in sorted(runs, key=lambda r: r.name):
         fps = r.frame / r.elapsed_s if r.elapsed_s and r.elapsed_s == r.elapsed_s and r.elapsed_s > 0 else math.nan
-        last = f"{r.evals[max(r.evals)]:.1f}" if r.evals else "–"
+        last_eval = f"{r.evals[max(r.evals)]:.1f}" if r.evals else "–"
         # the earliest frame wins a tie, so "best (frame)" says when the run first got there
         best_frame = max(sorted(r.evals), key=lambda f: r.evals[f]) if r.evals else None
         best = f"{r.evals[best_frame]:.1f} ({_frames_label(best_frame)})" if r.evals else "–"
         cells = [r.name, r.state, str(r.frame), str(r.frames_target),
                  f"{r.elapsed_s / 60:.1f}", f"{fps:.0f}", *(f"{r.evals[f]:.1f}" if f in r.evals else "–" for f in at),
-                 best, last]
+                 best, last_eval]
+        if last > 0:
+            cells.append(f"{v:.1f}" if (v := r.last(last)) is not None else "–")
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -346,8 +371,10 @@ def _frames_label(frame: int) -> str:
     return f"{frame // 1000}K" if frame and frame % 1000 == 0 else str(frame)
 
 
-def write_report(results: str | Path, out: str | Path | None = None, at: list[int] | None = None) -> dict:
-    """Write curves, tables and the run summary for ``results``; returns what was written."""
+def write_report(results: str | Path, out: str | Path | None = None, at: list[int] | None = None,
+                 last: int = 0) -> dict:
+    """Write curves, tables and the run summary for ``results``; returns what was written. With
+    ``last``, the tables also hold each finished run's mean of its last ``last`` evaluations."""
     results = Path(results)
     runs = collect_runs(results)
     if not runs:
@@ -375,8 +402,8 @@ def write_report(results: str | Path, out: str | Path | None = None, at: list[in
             png, svg = plot_task(task, similar, series="similarity")
             put(f"similarity_{stem}.png", png)
             put(f"similarity_{stem}.svg", svg)
-    rows = table_rows(groups, at)
-    put("table.md", markdown_table(rows, at, runs=f"{len(runs)} runs under {results}").encode())
+    rows = table_rows(groups, at, last)
+    put("table.md", markdown_table(rows, at, runs=f"{len(runs)} runs under {results}", last=last).encode())
     put("table.csv", csv_table(rows).encode())
-    put("runs.md", runs_summary(runs, at).encode())
+    put("runs.md", runs_summary(runs, at, last).encode())
     return {"out": str(out), "files": written, "runs": len(runs), "rows": rows}
