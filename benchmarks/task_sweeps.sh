@@ -1,0 +1,28 @@
+#!/usr/bin/env bash
+# The comparisons beyond cartpole on the `cpu` preset (its per-task rows: `patchail config
+# --preset cpu --task T`), resumable: run it again to go on, finished runs are skipped. Each
+# sweep runs two 1-thread runs at a time on the 2 cores, in this order:
+#   1. walker_stand and finger_spin: patchail, shared-enc and bc, 3 seeds; DrQ-v2 on the true
+#      reward (`rl`), 2 seeds;
+#   2. walker_stand: patchail with the paper's (s, s') discriminator input, 3 seeds;
+#   3. freeway: patchail, 2 seeds, the preset's 400K frames.
+# Results go to ${OUT:-runs/tasks}/<sweep>; runs kept in docs/results/comparison/<sweep> are
+# copied in first. TASKS="walker_stand" limits step 1.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+OUT=${OUT:-runs/tasks}
+TASKS=${TASKS:-walker_stand finger_spin}
+P=.venv/bin/patchail
+keep() { [ -d "docs/results/comparison/$1" ] && .venv/bin/python benchmarks/archive_runs.py \
+  "docs/results/comparison/$1" "$OUT/$1" || true; }
+two=(--workers 2 --set num_threads=1)
+for task in $TASKS; do
+  keep "methods_$task"
+  $P sweep "${two[@]}" --tasks "$task" --methods patchail shared-enc bc --seeds 1-3 --out "$OUT/methods_$task"
+  $P sweep "${two[@]}" --tasks "$task" --methods rl --seeds 1-2 --out "$OUT/methods_$task"
+done
+keep pair_walker_stand
+$P sweep "${two[@]}" --tasks walker_stand --methods patchail --set disc_pair=true --set disc_frames=0 \
+    --seeds 1-3 --out "$OUT/pair_walker_stand"
+keep methods_freeway
+$P sweep "${two[@]}" --tasks freeway --methods patchail --seeds 1-2 --out "$OUT/methods_freeway"
