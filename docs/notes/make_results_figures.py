@@ -267,6 +267,42 @@ def current_preset() -> None:
     save(fig, "results_cpu_preset_no_amx.png")
 
 
+def rot_diagnostics() -> None:
+    """ROT's eval return, soft Q-filter share and BC term over training, beside PatchAIL + BC."""
+    sweep = "comparison/bc-augmented/cartpole_swingup"
+    fig, (ret, qf, bc) = plt.subplots(1, 3, figsize=(15, 4.2))
+    fig.subplots_adjust(wspace=0.3)
+    for seed, colour in ((1, "tab:red"), (2, "tab:orange"), (3, "tab:pink")):
+        stem = f"{sweep}/rot+episodes=1/seed{seed}"
+        if not (RESULTS / stem / "train.csv").exists():
+            continue
+        ev, train = read(f"{stem}/eval.csv"), read(f"{stem}/train.csv")
+        ret.plot(ev["frame"], ev["return"], color=colour, marker="o", markersize=3, label=f"ROT, seed {seed}")
+        ok = ~np.isnan(train["q_filter"])
+        qf.plot(train["frame"][ok], train["q_filter"][ok], color=colour, linewidth=1, label=f"seed {seed}")
+        bc.plot(train["frame"][ok], train["bc_loss"][ok], color=colour, linewidth=1, label=f"seed {seed}")
+    for seed, colour in ((1, "tab:blue"), (2, "tab:cyan"), (3, "tab:green")):
+        stem = f"{sweep}/patchail+bc_weight=1.0,episodes=1/seed{seed}"
+        if (RESULTS / stem / "eval.csv").exists():
+            ev = read(f"{stem}/eval.csv")
+            ret.plot(ev["frame"], ev["return"], color=colour, marker="s", markersize=3,
+                     label=f"PatchAIL + BC, seed {seed}")
+    ret.axhline(DEMOS_RETURN, color="tab:brown", linestyle="--", linewidth=1, label="bundled demos")
+    ret.set_ylabel("eval return (true reward)")
+    ret.set_title("eval return, from 1 demo")
+    qf.set_ylabel("λ: share of replay states, Q(s, π_BC(s)) > Q(s, π(s))", fontsize=9)
+    qf.set_title("soft Q-filter λ (the BC term's weight)")
+    bc.set_ylabel("−mean log N(a_E; μ(s_E), 0.1)", fontsize=9)
+    bc.set_title("BC term of the actor loss")
+    for ax in (ret, qf, bc):
+        ax.set_xlabel("frames")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle("ROT on cartpole_swingup, cpu preset: 10 000 BC steps, then OT rewards at a fixed std of 0.1",
+                 y=1.02)
+    save(fig, "results_rot_diagnostics.png")
+
+
 if __name__ == "__main__":
     IMAGES.mkdir(exist_ok=True)
     drqv2()
@@ -275,3 +311,4 @@ if __name__ == "__main__":
     penalty_forms()
     freeway()
     current_preset()
+    rot_diagnostics()
