@@ -30,7 +30,7 @@ from patchail.experiments.paper_table import PAPER, SOURCE, paper_value
 from patchail.experiments.sweep import run_status
 from patchail.io import atomic_write_bytes, read_csv
 from patchail.rundir import CONFIG_NAME, RunDir
-from patchail.stats import SPREAD, mean_std
+from patchail.stats import SPREAD, format_mean_std, mean_std
 
 
 class ReportError(PatchailError, ValueError):
@@ -177,13 +177,17 @@ def last_label(n: int) -> str:
     return f"last{n}"
 
 
+def table_columns(at: list[int], last: int = 0) -> list[int | str]:
+    """The table's sections: each ``at`` frame, then with ``last`` the :func:`last_label` one."""
+    return [*at, *([last_label(last)] if last > 0 else [])]
+
+
 def table_rows(groups: dict[tuple[str, str], Group], at: list[int], last: int = 0) -> list[dict]:
     """Long-format cells: one per (task, label, frames), then, with ``last``, one per (task, label)
     of each finished run's mean of its last ``last`` evaluations (``frames`` = ``last<n>``)."""
     rows = []
-    columns: list[int | str] = [*at, *([last_label(last)] if last > 0 else [])]
     for (task, label), g in sorted(groups.items()):
-        for frames in columns:
+        for frames in table_columns(at, last):
             values = g.at(frames) if isinstance(frames, int) else g.last(last)
             mean, std = mean_std(values)  # NaN std for one seed, NaN both for none
             # the method at the paper's settings (no paper value for a last-n cell)
@@ -222,7 +226,7 @@ def markdown_table(rows: list[dict], at: list[int], runs: str = "", last: int = 
     tasks = sorted({r["task"] for r in rows})
     cell = {(r["task"], r["method"], r["frames"]): r for r in rows}
     lines = [table_header(rows, at, runs), ""]
-    for frames in [*at, *([last_label(last)] if last > 0 else [])]:
+    for frames in table_columns(at, last):
         title = (f"### {frames:,} frames" if isinstance(frames, int) else
                  f"### Final: each finished run's mean of its last {last} evaluations")
         lines += [title, "", "| task | " + " | ".join(labels) + " |", "|---|" + "---|" * len(labels)]
@@ -235,12 +239,8 @@ def markdown_table(rows: list[dict], at: list[int], runs: str = "", last: int = 
                 if c is None:
                     parts.append("")
                     continue
-                if not c["seeds"]:
-                    text = "—"
-                elif c["seeds"] == 1:  # one value has no spread; a "± 0.0" would read as one
-                    text = f"{c['mean']:.1f}"
-                else:
-                    text = f"{c['mean']:.1f} ± {c['std']:.1f}"
+                # one seed's std is NaN: its value stands alone, as a "± 0.0" would read as a spread
+                text = format_mean_std(c["mean"], c["std"]) if c["seeds"] else "—"
                 if c["seeds"] and c["mean"] == best:
                     text = f"**{text}**"
                 if c["seeds"] and c["seeds"] < c["seeds_total"]:
