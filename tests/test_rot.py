@@ -15,6 +15,7 @@ import torch
 from patchail.agents import ROT, make_agent
 from patchail.agents.learner import bc_actor_term
 from patchail.agents import make_config
+from patchail.config import parse_schedule
 from patchail.data import random_replay_batch
 from patchail.rewards import cosine_cost, ot_rewards, sinkhorn_plan
 from patchail.training import load_checkpoint
@@ -34,14 +35,18 @@ def test_sinkhorn_plan_of_a_simple_cost():
     torch.testing.assert_close(plan, torch.eye(4) / 4, atol=1e-6, rtol=0)
 
 
-@pytest.mark.parametrize("eps,iters", [(0.05, 100), (0.01, 1000)])
-def test_sinkhorn_plan_marginals_match_on_a_random_cost(eps, iters):
+@pytest.mark.parametrize("eps,iters,column_atol", [(0.05, 100, 1e-6), (0.01, 1000, 1e-6), (0.01, 100, 2e-5)])
+def test_sinkhorn_plan_marginals_match_on_a_random_cost(eps, iters, column_atol):
+    # each Sinkhorn-Knopp iteration ends by rescaling the rows, so the row sums are exact after any
+    # number of them; at ROT's eps = 0.01 and 100 iterations the column sums are still 8.5e-6 off
+    # 1/90 (0.08 %) on this cost, and within 1e-6 from about 300 iterations on
     g = torch.Generator().manual_seed(0)
     cost = cosine_cost(torch.randn(125, 50, generator=g), torch.randn(90, 50, generator=g)).double()
     plan = sinkhorn_plan(cost, eps=eps, iters=iters)
     assert plan.dtype == torch.float64 and (plan >= 0).all()
-    torch.testing.assert_close(plan.sum(1), torch.full((125,), 1 / 125, dtype=torch.float64), atol=1e-6, rtol=0)
-    torch.testing.assert_close(plan.sum(0), torch.full((90,), 1 / 90, dtype=torch.float64), atol=1e-6, rtol=0)
+    torch.testing.assert_close(plan.sum(1), torch.full((125,), 1 / 125, dtype=torch.float64), atol=1e-12, rtol=0)
+    torch.testing.assert_close(plan.sum(0), torch.full((90,), 1 / 90, dtype=torch.float64), atol=column_atol,
+                               rtol=0)
 
 
 def test_pot_rewards_agree_with_the_log_domain_reference_at_the_same_eps():
@@ -131,6 +136,58 @@ def test_rot_q_filter_compares_the_frozen_bc_policy_with_the_policy_on_replay_st
     replay = random_replay_batch(16, OBS, 2)
     expert = random_replay_batch(16, OBS, 2)._replace(action=torch.full((16, 2), -bc_sign))  # never consulted
     assert agent.q_filter(replay.obs, expert).item() == expected
+
+
+class MeanPixelEncoder(torch.nn.Module):
+    """h(s) = mean pixel of s - 127.5: positive on bright observations, negative on dark ones."""
+
+    def forward(self, obs):
+        return obs.float().mean((1, 2, 3)).unsqueeze(1) - 127.5
+
+
+class StateCritic(torch.nn.Module):
+    """Q(s, a) = h(s) * sum(a): on bright states larger actions are better, on dark ones worse."""
+
+    def forward(self, h, action):
+        q = h[:, 0] * action.float().sum(1)
+        return q, q
+
+
+class ZeroActor(torch.nn.Module):
+    """The policy's mean action is 0 on every state."""
+
+    def forward(self, h):
+        return torch.zeros(len(h), 2)
+
+
+def test_rot_q_filter_is_the_share_of_replay_states_where_the_bc_policy_wins():
+    # pi_BC(s) = (1, 1), pi(s) = 0: Q(s, pi_BC(s)) = 2 h(s) > 0 = Q(s, pi(s)) exactly on the bright
+    # states. 5 of the 16 replay states are bright, 12 of the 16 expert states: the filter must
+    # give 5/16, a share of the replay batch (the expert batch, or a max or any, would not)
+    agent = make_agent(OBS, 2, make_config("smoke", method="rot"))
+    learner = agent.learner
+    learner.encoder, learner.critic, learner.actor = MeanPixelEncoder(), StateCritic(), ZeroActor()
+    agent.bc_policy = lambda obs: torch.ones(len(obs), 2)
+    replay_obs = torch.zeros(16, *OBS, dtype=torch.uint8)
+    replay_obs[[0, 3, 7, 8, 15]] = 255
+    expert_obs = torch.zeros(16, *OBS, dtype=torch.uint8)
+    expert_obs[:12] = 255
+    expert = random_replay_batch(16, OBS, 2)._replace(obs=expert_obs, action=torch.ones(16, 2))
+    assert agent.q_filter(replay_obs, expert).item() == 5 / 16
+    # rot_q_filter=expert compares the expert's action with the policy's on the expert states
+    agent.cfg = agent.cfg.replace(rot_q_filter="expert")
+    assert agent.q_filter(replay_obs, expert).item() == 12 / 16
+
+
+@pytest.mark.parametrize("preset,floor", [("cpu", 0.01), ("paper", 0.01)])
+def test_rot_on_atari_keeps_epsilon_at_the_floor_after_pretraining(preset, floor):
+    cfg = make_config(preset, method="rot", task="freeway", device="cpu")
+    assert cfg.rot_std_schedule == str(floor)
+    rl = make_config(preset, task="freeway", device="cpu")
+    learner_epsilon = parse_schedule(rl.std_schedule)
+    assert learner_epsilon(0) == 1.0 and learner_epsilon(10 ** 9) == floor  # the learner's own schedule and its floor
+    agent = make_agent((4, 84, 84), 3, cfg)
+    assert [agent.learner.epsilon(step) for step in (0, 1, 10_000, 10 ** 6)] == [floor] * 4
 
 
 def test_rot_freezes_the_pretrained_policy_when_phase_two_starts():
@@ -273,7 +330,10 @@ def test_rot_trains_end_to_end_and_resumes_exactly_after_sigkill(tmp_path):
     rewards = np.concatenate([np.load(f) for f in sorted((a / "replay").glob("rewards_*.npy"))])[:1600]
     assert (rewards[1:500] < 0).all()  # the finished first episode got its OT rewards (minus a cost)
     train = list(csv.DictReader(open(a / "train.csv")))
-    assert np.isfinite(float(train[-1]["q_filter"])) and np.isfinite(float(train[-1]["critic_loss"]))
+    logged = [r for r in train if r["q_filter"] not in ("", "nan")]
+    assert logged and all(0.0 <= float(r["q_filter"]) <= 1.0 for r in logged)  # a share of the batch
+    # bc_loss is -mean log N(a_E; mu(s_E), 0.1), finite on every row the Q-filter is logged
+    assert all(np.isfinite(float(r["bc_loss"])) for r in logged) and np.isfinite(float(train[-1]["critic_loss"]))
     killed = subprocess.Popen(rot_cmd(b), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                               env={**os.environ, "OMP_NUM_THREADS": "1"})
     deadline = time.time() + 300
