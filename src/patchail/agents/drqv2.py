@@ -221,8 +221,8 @@ class DrQV2Agent(Learner):
     @torch.no_grad()
     def q_filter(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """The soft Q-filter of ROT: the fraction of samples ``(B, 3k, H, W)`` where the critic
-        rates the expert's ``action`` ``(B, A)`` above the policy's, ``Q(s, a_E) > Q(s, pi(s))``
-        (each Q the minimum of the twin heads)."""
+        rates ``action`` ``(B, A)`` (a frozen policy's, or the expert's) above the policy's mean
+        action, ``Q(s, a) > Q(s, pi(s))`` (each Q the minimum of the twin heads)."""
         with self.autocast():
             h = self.encoder(obs)
             q_expert = torch.min(*self.critic(h, action))
@@ -232,7 +232,8 @@ class DrQV2Agent(Learner):
     @torch.no_grad()
     def embed(self, obs: torch.Tensor) -> torch.Tensor:
         """Features ``(B, feature_dim)`` of observations for trajectory matching: the encoder, then
-        the target critic's trunk (the slowly moving representation ROT matches in)."""
+        the target critic's trunk (``rot_target_every_steps = 0``; ROT's own embedding is a hard
+        copy of the encoder and actor trunk, :meth:`embedding_modules`)."""
         with self.autocast():
             return self.critic_target.trunk(self.encoder(obs)).float()
 
