@@ -2,6 +2,7 @@
 
 import csv
 import json
+import math
 import os
 import shutil
 import signal
@@ -435,3 +436,26 @@ def test_report_tabulates_each_finished_runs_last_evaluations(tmp_path):
     row = next(ln for ln in runs_md.splitlines() if ln.startswith("| cartpole_swingup/patchail/seed3 |"))
     assert row.rstrip(" |").endswith("18.0")  # mean(13, 23): the column shows it for a partial run too
     assert "last2" in (tmp_path / "rep" / "table.csv").read_text()
+
+
+def test_rot_diagnostics_averages_the_logged_rows_of_each_window(tmp_path):
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "rot_diagnostics.py"
+    spec = importlib.util.spec_from_file_location("rot_diagnostics", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    seed = tmp_path / "rot" / "seed1"
+    seed.mkdir(parents=True)
+    # frame 100 is before the first update (no q_filter): left out; frame 200 closes the first window
+    (seed / "train.csv").write_text("frame,q_filter,bc_loss,batch_reward\n100,,5.0,9.0\n150,0.1,-0.5,-0.2\n"
+                                    "200,0.3,-0.7,-0.1\n250,0.5,-0.9,-0.3\n")
+    rows = list(csv.DictReader(open(seed / "train.csv")))
+    assert module.window_means(rows, "q_filter", [0, 200, 400]) == pytest.approx([0.2, 0.5])
+    assert module.window_means(rows, "bc_loss", [0, 200, 400]) == pytest.approx([-0.6, -0.9])
+    assert math.isnan(module.window_means(rows, "batch_reward", [400, 600])[0])
+    lines = module.table(tmp_path / "rot", [0, 200, 400]).splitlines()
+    assert lines[0] == "| seed | quantity | 0-0.2K | 0.2K-0.4K |"
+    assert lines[2].endswith("| 0.200 | 0.500 |") and lines[3].endswith("| −0.600 | −0.900 |")
+    with pytest.raises(SystemExit, match="no seed"):
+        module.table(tmp_path, [0, 200])
