@@ -188,14 +188,19 @@ def test_report_marks_partial_results(finished_sweep, tmp_path):
     assert "[838 ± 14]" in md and "In brackets: the paper's value" in md.splitlines()[0]
 
 
-def _archive_runs():
+def _benchmark_script(name: str):
+    """The module of ``benchmarks/<name>.py`` (a script, not a package)."""
     import importlib.util
 
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "archive_runs.py"
-    spec = importlib.util.spec_from_file_location("archive_runs", path)
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
+
+
+def _archive_runs():
+    return _benchmark_script("archive_runs")
 
 
 def test_archived_runs_report_alike_and_a_sweep_skips_them(finished_sweep, demos_dir, tmp_path):
@@ -439,12 +444,7 @@ def test_report_tabulates_each_finished_runs_last_evaluations(tmp_path):
 
 
 def test_rot_diagnostics_averages_the_logged_rows_of_each_window(tmp_path):
-    import importlib.util
-
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "rot_diagnostics.py"
-    spec = importlib.util.spec_from_file_location("rot_diagnostics", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = _benchmark_script("rot_diagnostics")
     seed = tmp_path / "rot" / "seed1"
     seed.mkdir(parents=True)
     # frame 100 is before the first update (no q_filter): left out; frame 200 closes the first window
