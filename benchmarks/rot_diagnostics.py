@@ -28,28 +28,45 @@ def window_means(rows: list[dict[str, str]], key: str, edges: list[int]) -> list
     means = []
     for lo, hi in zip(edges, edges[1:]):
         values = [float(r[key]) for r in rows
-                  if lo < int(r["frame"]) <= hi and r.get("q_filter", "") not in ("", "nan") and r.get(key, "") != ""]
+                  if lo < float(r["frame"]) <= hi and r.get("q_filter") not in (None, "", "nan") and r.get(key)]
         means.append(sum(values) / len(values) if values else math.nan)
     return means
 
 
+def read_rows(path: Path) -> list[dict[str, str]]:
+    """The rows of a ``train.csv`` with the columns this table needs (a one-line error otherwise)."""
+    try:
+        with open(path, newline="") as fh:
+            rows = list(csv.DictReader(fh))
+    except (OSError, UnicodeDecodeError, csv.Error) as err:
+        raise SystemExit(f"rot_diagnostics: cannot read {path}: {err}") from None
+    if not rows:
+        raise SystemExit(f"rot_diagnostics: {path} has no rows")
+    missing = [k for k in ("frame", *(q for q, _, _ in QUANTITIES)) if k not in rows[0]]
+    if missing:
+        raise SystemExit(f"rot_diagnostics: {path} has no column {', '.join(missing)} (not a rot run?)")
+    return rows
+
+
 def table(run: Path, edges: list[int]) -> str:
-    """The markdown table of every ``seed*/train.csv`` under ``run``."""
+    """The markdown table of every ``seed<N>/train.csv`` under ``run``."""
     def kilo(f: int) -> str:
         return f"{f / 1000:g}K" if f else "0"
 
     header = "| seed | quantity | " + " | ".join(f"{kilo(lo)}-{kilo(hi)}" for lo, hi in zip(edges, edges[1:])) + " |"
     lines = [header, "|" + "---|" * (2 + len(edges) - 1)]
-    seeds = sorted(run.glob("seed*/train.csv"), key=lambda p: int(p.parent.name[4:]))
+    seeds = sorted((p for p in run.glob("seed*/train.csv") if p.parent.name[4:].isdigit()),
+                   key=lambda p: int(p.parent.name[4:]))
     if not seeds:
-        raise SystemExit(f"rot_diagnostics: no seed*/train.csv under {run}")
+        raise SystemExit(f"rot_diagnostics: no seed<N>/train.csv under {run}")
     for n, path in enumerate(seeds):
-        rows = list(csv.DictReader(open(path)))
-        missing = [k for k, _, _ in QUANTITIES if rows and k not in rows[0]]
-        if missing:
-            raise SystemExit(f"rot_diagnostics: {path} has no column {', '.join(missing)} (not a rot run?)")
+        rows = read_rows(path)
         for key, long_name, short_name in QUANTITIES:
-            cells = " | ".join("—" if math.isnan(m) else f"{m:.3f}".replace("-", "−") for m in window_means(rows, key, edges))
+            try:
+                means = window_means(rows, key, edges)
+            except (ValueError, TypeError) as err:
+                raise SystemExit(f"rot_diagnostics: {path}: a value of frame or {key} is not a number ({err})") from None
+            cells = " | ".join("—" if math.isnan(m) else f"{m:.3f}".replace("-", "−") for m in means)
             lines.append(f"| {path.parent.name[4:]} | {long_name if n == 0 else short_name} | {cells} |")
     return "\n".join(lines)
 
@@ -62,9 +79,9 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     try:
         edges = [int(float(x)) for x in args.windows.split(",")]
-    except ValueError:
-        raise SystemExit(f"rot_diagnostics: --windows expects comma-separated frame counts, got {args.windows!r}")
-    if len(edges) < 2 or edges != sorted(edges):
+    except (ValueError, OverflowError):
+        raise SystemExit(f"rot_diagnostics: --windows expects comma-separated frame counts, got {args.windows!r}") from None
+    if len(edges) < 2 or any(hi <= lo for lo, hi in zip(edges, edges[1:])):
         raise SystemExit(f"rot_diagnostics: --windows needs at least two increasing frame counts, got {args.windows!r}")
     print(table(args.run, edges))
 

@@ -39,7 +39,7 @@ def test_sinkhorn_plan_of_a_simple_cost():
 def test_sinkhorn_plan_marginals_match_on_a_random_cost(eps, iters, column_atol):
     # each Sinkhorn-Knopp iteration ends by rescaling the rows, so the row sums are exact after any
     # number of them; at ROT's eps = 0.01 and 100 iterations the column sums are still 8.5e-6 off
-    # 1/90 (0.08 %) on this cost, and within 1e-6 from about 300 iterations on
+    # 1/90 (0.08 %) on this cost, and within 1e-6 from about 150 iterations on
     g = torch.Generator().manual_seed(0)
     cost = cosine_cost(torch.randn(125, 50, generator=g), torch.randn(90, 50, generator=g)).double()
     plan = sinkhorn_plan(cost, eps=eps, iters=iters)
@@ -172,11 +172,12 @@ def test_rot_q_filter_is_the_share_of_replay_states_where_the_bc_policy_wins():
     replay_obs[[0, 3, 7, 8, 15]] = 255
     expert_obs = torch.zeros(16, *OBS, dtype=torch.uint8)
     expert_obs[:12] = 255
-    expert = random_replay_batch(16, OBS, 2)._replace(obs=expert_obs, action=torch.ones(16, 2))
+    expert = random_replay_batch(16, OBS, 2)._replace(obs=expert_obs, action=-torch.ones(16, 2))
     assert agent.q_filter(replay_obs, expert).item() == 5 / 16
-    # rot_q_filter=expert compares the expert's action with the policy's on the expert states
+    # rot_q_filter=expert compares the expert's action (-1, -1) with the policy's on the expert
+    # states: Q(s_E, a_E) = -2 h(s_E) > 0 on the 4 dark ones (pi_BC there would give 12/16)
     agent.cfg = agent.cfg.replace(rot_q_filter="expert")
-    assert agent.q_filter(replay_obs, expert).item() == 12 / 16
+    assert agent.q_filter(replay_obs, expert).item() == 4 / 16
 
 
 @pytest.mark.parametrize("preset,floor", [("cpu", 0.01), ("paper", 0.01)])
