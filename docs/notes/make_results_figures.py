@@ -268,7 +268,7 @@ def current_preset() -> None:
 
 
 def rot_diagnostics() -> None:
-    """ROT's eval return, soft Q-filter share and BC term over training, beside PatchAIL + BC."""
+    """ROT's eval return, soft Q-filter share and BC term over training, beside PatchAIL + BC and shared-enc + BC."""
     sweep = "comparison/bc-augmented/cartpole_swingup"
     fig, (ret, qf, bc) = plt.subplots(1, 3, figsize=(15, 4.2))
     fig.subplots_adjust(wspace=0.3)
@@ -287,6 +287,12 @@ def rot_diagnostics() -> None:
             ev = read(f"{stem}/eval.csv")
             ret.plot(ev["frame"], ev["return"], color=colour, marker="s", markersize=3,
                      label=f"PatchAIL + BC, seed {seed}")
+    for seed, colour in ((1, "tab:gray"), (2, "tab:olive"), (3, "black")):
+        stem = f"{sweep}/shared-enc+bc_weight=1.0,episodes=1/seed{seed}"
+        if (RESULTS / stem / "eval.csv").exists():
+            ev = read(f"{stem}/eval.csv")
+            ret.plot(ev["frame"], ev["return"], color=colour, marker="^", markersize=3, linewidth=1,
+                     label=f"shared-enc + BC, seed {seed}")
     ret.axhline(DEMOS_RETURN, color="tab:brown", linestyle="--", linewidth=1, label="bundled demos")
     ret.set_ylabel("eval return (true reward)")
     ret.set_title("eval return, from 1 demo")
