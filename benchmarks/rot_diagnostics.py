@@ -17,6 +17,8 @@ import math
 import sys
 from pathlib import Path
 
+from patchail.io import read_csv
+
 QUANTITIES = (("q_filter", "Q-filter λ (share of replay states where the clone's action has the higher Q)",
                "Q-filter λ"),
               ("bc_loss", "BC term −log N", "BC term −log N"),
@@ -36,8 +38,7 @@ def window_means(rows: list[dict[str, str]], key: str, edges: list[int]) -> list
 def read_rows(path: Path) -> list[dict[str, str]]:
     """The rows of a ``train.csv`` with the columns this table needs (a one-line error otherwise)."""
     try:
-        with open(path, newline="") as fh:
-            rows = list(csv.DictReader(fh))
+        rows = read_csv(path)
     except (OSError, UnicodeDecodeError, csv.Error) as err:
         raise SystemExit(f"rot_diagnostics: cannot read {path}: {err}") from None
     if not rows:

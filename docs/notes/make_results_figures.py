@@ -281,18 +281,15 @@ def rot_diagnostics() -> None:
         ok = ~np.isnan(train["q_filter"])
         qf.plot(train["frame"][ok], train["q_filter"][ok], color=colour, linewidth=1, label=f"seed {seed}")
         bc.plot(train["frame"][ok], train["bc_loss"][ok], color=colour, linewidth=1, label=f"seed {seed}")
-    for seed, colour in ((1, "tab:blue"), (2, "tab:cyan"), (3, "tab:green")):
-        stem = f"{sweep}/patchail+bc_weight=1.0,episodes=1/seed{seed}"
-        if (RESULTS / stem / "eval.csv").exists():
-            ev = read(f"{stem}/eval.csv")
-            ret.plot(ev["frame"], ev["return"], color=colour, marker="s", markersize=3,
-                     label=f"PatchAIL + BC, seed {seed}")
-    for seed, colour in ((1, "tab:gray"), (2, "tab:olive"), (3, "black")):
-        stem = f"{sweep}/shared-enc+bc_weight=1.0,episodes=1/seed{seed}"
-        if (RESULTS / stem / "eval.csv").exists():
-            ev = read(f"{stem}/eval.csv")
-            ret.plot(ev["frame"], ev["return"], color=colour, marker="^", markersize=3, linewidth=1,
-                     label=f"shared-enc + BC, seed {seed}")
+    others = (("patchail", "PatchAIL + BC", "s", None, ("tab:blue", "tab:cyan", "tab:green")),
+              ("shared-enc", "shared-enc + BC", "^", 1, ("tab:gray", "tab:olive", "black")))
+    for method, name, marker, width, colours in others:
+        for seed, colour in enumerate(colours, start=1):
+            stem = f"{sweep}/{method}+bc_weight=1.0,episodes=1/seed{seed}"
+            if (RESULTS / stem / "eval.csv").exists():
+                ev = read(f"{stem}/eval.csv")
+                ret.plot(ev["frame"], ev["return"], color=colour, marker=marker, markersize=3, linewidth=width,
+                         label=f"{name}, seed {seed}")
     ret.axhline(DEMOS_RETURN, color="tab:brown", linestyle="--", linewidth=1, label="bundled demos")
     ret.set_ylabel("eval return (true reward)")
     ret.set_title("eval return, from 1 demo")
