@@ -443,19 +443,43 @@ def test_report_tabulates_each_finished_runs_last_evaluations(tmp_path):
     assert "last2" in (tmp_path / "rep" / "table.csv").read_text()
 
 
-def test_rot_diagnostics_averages_the_logged_rows_of_each_window(tmp_path):
-    module = _benchmark_script("rot_diagnostics")
+def test_train_diagnostics_averages_the_logged_rows_of_each_window(tmp_path):
+    module = _benchmark_script("train_diagnostics")
     seed = tmp_path / "rot" / "seed1"
     seed.mkdir(parents=True)
     # frame 100 is before the first update (no q_filter): left out; frame 200 closes the first window
     (seed / "train.csv").write_text("frame,q_filter,bc_loss,batch_reward\n100,,5.0,9.0\n150,0.1,-0.5,-0.2\n"
                                     "200,0.3,-0.7,-0.1\n250,0.5,-0.9,-0.3\n")
     rows = list(csv.DictReader(open(seed / "train.csv")))
-    assert module.window_means(rows, "q_filter", [0, 200, 400]) == pytest.approx([0.2, 0.5])
-    assert module.window_means(rows, "bc_loss", [0, 200, 400]) == pytest.approx([-0.6, -0.9])
-    assert math.isnan(module.window_means(rows, "batch_reward", [400, 600])[0])
+    assert module.window_means(rows, "q_filter", [0, 200, 400], "q_filter") == pytest.approx([0.2, 0.5])
+    assert module.window_means(rows, "bc_loss", [0, 200, 400], "q_filter") == pytest.approx([-0.6, -0.9])
+    assert module.window_means(rows, "bc_loss", [0, 200], "bc_loss") == pytest.approx([(5.0 - 0.5 - 0.7) / 3])
+    assert math.isnan(module.window_means(rows, "batch_reward", [400, 600], "q_filter")[0])
     lines = module.table(tmp_path / "rot", [0, 200, 400]).splitlines()
     assert lines[0] == "| seed | quantity | 0-0.2K | 0.2K-0.4K |"
     assert lines[2].endswith("| 0.200 | 0.500 |") and lines[3].endswith("| −0.600 | −0.900 |")
     with pytest.raises(SystemExit, match="no seed"):
         module.table(tmp_path, [0, 200])
+    with pytest.raises(SystemExit, match="no column expert_acc"):
+        module.table(tmp_path / "rot", [0, 200], "discriminator")
+
+
+def test_train_diagnostics_discriminator_set_reads_a_patchail_run(tmp_path, capsys):
+    module = _benchmark_script("train_diagnostics")
+    for seed, acc in ((1, "0.5"), (2, "0.9")):
+        d = tmp_path / "patchail" / f"seed{seed}"
+        d.mkdir(parents=True)
+        # the first row is before any update: every discriminator column empty
+        (d / "train.csv").write_text("frame,expert_acc,agent_acc,expert_logit,agent_logit,reward\n"
+                                     "1000,,,,,\n2000,0.25,0.75,1.0,-1.0,-2.0\n"
+                                     f"3000,{acc},1.0,3.0,-2.0,-4.0\n")
+    lines = module.table(tmp_path / "patchail", [0, 4000], "discriminator").splitlines()
+    assert len(lines) == 2 + 2 * 5
+    assert lines[2] == "| 1 | accuracy on the demo's samples | 0.375 |"
+    assert lines[7] == "| 2 | demo accuracy | 0.575 |"
+    assert lines[5] == "| 1 | mean logit, agent | −1.500 |" and lines[6].endswith("| −3.000 |")
+    module.main(["--quantities", "discriminator", str(tmp_path / "patchail"), "--windows", "0,4000"])
+    assert capsys.readouterr().out.splitlines() == lines
+    with pytest.raises(SystemExit):
+        module.main(["--quantities", "gail", str(tmp_path / "patchail")])
+    assert "invalid choice: 'gail'" in capsys.readouterr().err
