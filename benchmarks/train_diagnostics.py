@@ -8,7 +8,7 @@ mean of the logged ``train.csv`` rows in each frame window of one set of quantit
   the sampled batches);
 * ``discriminator`` (section 7): the discriminator's accuracy on the demo's and on the agent's
   samples (a patch logit > 0 counts as "demo"), their mean logits, and the mean reward it gives the
-  agent's sampled batches.
+  agent's sampled transitions (the aggregated reward summed, discounted, over their n steps).
 
 Rows logged before the first update (the set's first quantity empty) are left out.
 
@@ -38,7 +38,7 @@ QUANTITY_SETS: dict[str, tuple[tuple[str, str, str], ...]] = {
                       ("agent_acc", "accuracy on the agent's samples", "agent accuracy"),
                       ("expert_logit", "mean logit, demo", "logit, demo"),
                       ("agent_logit", "mean logit, agent", "logit, agent"),
-                      ("reward", "reward per step (sampled batches)", "reward per step")),
+                      ("reward", "n-step reward per transition (sampled batches)", "n-step reward")),
 }
 
 
