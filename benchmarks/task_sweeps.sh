@@ -3,7 +3,9 @@
 # --preset cpu --task T`), resumable: run it again to go on, finished runs are skipped. Each
 # sweep runs two 1-thread runs at a time on the 2 cores, in this order:
 #   1. walker_stand and finger_spin: patchail, shared-enc and bc, 3 seeds; DrQ-v2 on the true
-#      reward (`rl`), 2 seeds;
+#      reward (`rl`), 2 seeds, with the imitation methods' learner settings (56 px, an update
+#      every 2 agent steps: the ceiling of the learner they share, and half the cost of the
+#      `rl` preset's 64 px and update every step);
 #   2. walker_stand: patchail with the paper's (s, s') discriminator input, 3 seeds;
 #   3. freeway: patchail, 2 seeds, the preset's 400K frames.
 # Results go to ${OUT:-runs/tasks}/<sweep>; runs kept in docs/results/comparison/<sweep> are
@@ -19,7 +21,8 @@ two=(--workers 2 --set num_threads=1)
 for task in $TASKS; do
   keep "methods_$task"
   $P sweep "${two[@]}" --tasks "$task" --methods patchail shared-enc bc --seeds 1-3 --out "$OUT/methods_$task"
-  $P sweep "${two[@]}" --tasks "$task" --methods rl --seeds 1-2 --out "$OUT/methods_$task"
+  $P sweep "${two[@]}" --tasks "$task" --methods rl --set image_size=56 --set update_every_steps=2 \
+      --seeds 1-2 --out "$OUT/methods_$task"
 done
 keep pair_walker_stand
 $P sweep "${two[@]}" --tasks walker_stand --methods patchail --set disc_pair=true --set disc_frames=0 \
