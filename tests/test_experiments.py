@@ -47,6 +47,14 @@ def test_seeds_and_plan():
 
     with pytest.raises(ConfigError, match="'batch_size'"):  # every config is validated before anything runs
         plan_sweep(TASKS, ["patchail"], [1], sets={"batch_size": 0})
+    # frames as an override: a longer budget is a variant of its own, in its own directory
+    (long,) = plan_sweep(["walker_stand"], ["patchail"], [2], preset="cpu", sets={"frames": 400_000})
+    assert long.name == "walker_stand/patchail+frames=400000/seed2" and long.config().frames == 400_000
+    assert "--set" in long.command(Path("x")) and "frames=400000" in long.command(Path("x"))
+    (short,) = plan_sweep(["walker_stand"], ["patchail"], [2], preset="cpu", frames=1000)
+    assert short.config().frames == 1000 and short.name == "walker_stand/patchail/seed2"
+    with pytest.raises(SweepError, match="--frames, or --set frames"):
+        plan_sweep(["walker_stand"], ["patchail"], [2], frames=1000, sets={"frames": 400_000})
 
 
 def test_paper_table_values():

@@ -92,7 +92,9 @@ class RunSpec:
         from patchail.agents.registry import make_config
 
         method = {"method": self.method} if is_imitation(self.method) else {}
-        return make_config(self.preset, task=self.task, seed=self.seed, frames=self.frames,
+        # `--set frames=N` is an override like any other (and names the run's variant)
+        frames = {} if self.frames is None else {"frames": self.frames}
+        return make_config(self.preset, task=self.task, seed=self.seed, **frames,
                            **dict(self.overrides), **method)
 
     def command(self, out: Path) -> list[str]:
@@ -124,6 +126,9 @@ def plan_sweep(tasks: list[str], methods: list[str], seeds: list[int], preset: s
 
     if device is not None:
         sets = {**(sets or {}), "device": device}
+    if frames is not None and "frames" in (sets or {}):
+        raise SweepError("give the frames once: --frames, or --set frames=N (which also names the runs' "
+                         "directories), not both")
 
     if not tasks or not methods:
         raise SweepError("give at least one task (--tasks) and one method (--methods)")
