@@ -6,8 +6,9 @@
 #      reward (`rl`), 2 seeds, with the imitation methods' learner settings (56 px, an update
 #      every 2 agent steps: the ceiling of the learner they share, and half the cost of the
 #      `rl` preset's 64 px and update every step);
-#   2. walker_stand: patchail with the paper's (s, s') discriminator input, 3 seeds;
-#   3. freeway: patchail, 2 seeds, the preset's 400K frames.
+#   2. walker_stand: patchail with the paper's (s, s') discriminator input, 3 seeds, and the
+#      preset for 400K frames instead of 200K, 2 seeds;
+#   3. freeway: patchail, 2 seeds, the preset's 400K frames, and for 1M frames.
 # Results go to ${OUT:-runs/tasks}/<sweep>; runs kept in docs/results/comparison/<sweep> are
 # copied in first. TASKS="walker_stand" limits step 1.
 set -euo pipefail
@@ -27,5 +28,9 @@ done
 keep pair_walker_stand
 $P sweep "${two[@]}" --tasks walker_stand --methods patchail --set disc_pair=true --set disc_frames=0 \
     --seeds 1-3 --out "$OUT/pair_walker_stand"
+keep long_walker_stand
+$P sweep "${two[@]}" --tasks walker_stand --methods patchail --set frames=400000 --seeds 1-2 \
+    --out "$OUT/long_walker_stand"
 keep methods_freeway
 $P sweep "${two[@]}" --tasks freeway --methods patchail --seeds 1-2 --out "$OUT/methods_freeway"
+$P sweep "${two[@]}" --tasks freeway --methods patchail --set frames=1000000 --seeds 1-2 --out "$OUT/methods_freeway"

@@ -70,4 +70,52 @@ def test_cli_reference_prints_a_table_and_names_a_bad_policy():
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     assert proc.stderr.strip() == ("patchail reference: error: unknown reference policy 'always-up' for this task; "
-                                   "choices: random, zero")
+                                   "choices: random, zero, run:DIR")
+
+
+@pytest.fixture(scope="module")
+def freeway_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("reference") / "run"
+    cmd = PATCHAIL + ["rl", "--task", "freeway", "--preset", "smoke", "--seed", "1", "--frames", "800", "--out",
+                      str(out), "--no-progress", "--set", "exploration_steps=50", "--set", "max_episode_steps=300",
+                      "--set", "eval_every_frames=400", "--set", "eval_episodes=2"]
+    subprocess.run(cmd, check=True, capture_output=True, timeout=600)
+    return out
+
+
+def test_a_run_is_scored_as_its_own_last_evaluation_scored_it(freeway_run):
+    import torch
+
+    from patchail.agents import make_agent
+    from patchail.rundir import load_checkpoint
+    from patchail.training.evaluation import load_run_agent
+
+    # the trained weights are the ones that play, not a fresh network of the same config
+    run_cfg, agent, saved_at = load_run_agent(freeway_run)
+    saved = load_checkpoint(freeway_run / "checkpoint.pt")["agent"]["q"]
+    fresh = make_agent((run_cfg.frame_stack, run_cfg.image_size, run_cfg.image_size), 3, run_cfg)
+    assert saved_at == 800 and set(agent.q.state_dict()) == set(saved)
+    assert all(torch.equal(v, saved[k]) for k, v in agent.q.state_dict().items())
+    assert not all(torch.equal(v, fresh.q.state_dict()[k]) for k, v in saved.items())
+    # the reloaded greedy policy on the run's evaluation seeds must replay its last eval.csv row
+    last = (freeway_run / "eval.csv").read_text().splitlines()[-1].split(",")
+    frame, ret = int(last[0]), float(last[2])
+    assert frame == 800
+    cfg = make_config("smoke", task="freeway", method=RL, seed=1, max_episode_steps=300, eval_episodes=2,
+                      eval_every_frames=frame)
+    result = evaluate_reference(cfg, f"run:{freeway_run}", evaluations=2)
+    assert result.frames == [0, 800] and result.policy == f"run:{freeway_run}"
+    assert result.evaluation_means[1] == pytest.approx(ret)
+    up = evaluate_reference(cfg, "always-up", evaluations=2)  # the same seeds, a different policy
+    assert len(up.episodes) == len(result.episodes) == 4
+
+
+def test_a_run_that_saw_other_observations_is_refused(freeway_run, tmp_path):
+    cfg = make_config("smoke", task="freeway", method=RL, seed=1, max_episode_steps=200)
+    with pytest.raises(ReferenceError, match="max_episode_steps=300 differs from this protocol's 200"):
+        evaluate_reference(cfg, f"run:{freeway_run}")
+    pong = make_config("smoke", task="pong", method=RL, seed=1, max_episode_steps=300)
+    with pytest.raises(ReferenceError, match="a run of freeway, not of --task pong"):
+        evaluate_reference(pong, f"run:{freeway_run}")
+    with pytest.raises(ReferenceError, match="not a run directory"):
+        evaluate_reference(cfg, f"run:{tmp_path}")

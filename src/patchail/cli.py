@@ -491,7 +491,8 @@ def build_parser() -> argparse.ArgumentParser:
                                          "protocol of a run: the levels a learning curve must beat")
     p.add_argument("--task", required=True, help=f"task: {task_list()}")
     p.add_argument("--policy", nargs="+", required=True,
-                   help="random, always-<ACTION> (an Atari game's action: always-up) or zero (continuous control)")
+                   help="random, always-<ACTION> (an Atari game's action: always-up), zero (continuous control), "
+                        "or run:DIR (the greedy policy of a trained run's last checkpoint)")
     p.add_argument("--preset", choices=sorted(PRESETS),
                    help="preset whose evaluation protocol is used (default: paper with a CUDA GPU, else cpu)")
     p.add_argument("--seed", type=int, default=1, help="the run seed whose evaluation seeds are used (default 1)")

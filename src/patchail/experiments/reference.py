@@ -8,7 +8,10 @@ environment and seeds a run of the same preset and seed would use: ``evaluations
 the preset's ``eval_episodes`` episodes each, at frames 0, ``eval_every_frames``, ... .
 
 Policies: ``random`` (uniform over the actions, from the seed), ``always-<ACTION>`` for an Atari
-game (``always-up``: the ALE action ``UP`` every step), ``zero`` for continuous control.
+game (``always-up``: the ALE action ``UP`` every step), ``zero`` for continuous control, and
+``run:DIR``: the greedy policy of a trained run's last checkpoint. Scored beside a fixed policy on
+the same episode seeds and with more games than a run's own evaluations, it says whether the run
+learned more than the fixed policy gets (on Freeway: more than pressing UP).
 """
 
 from __future__ import annotations
@@ -59,8 +62,31 @@ class ReferenceResult:
                 "frames": self.frames, "evaluations": self.evaluations}
 
 
+#: prefix of a policy name that is a trained run's directory
+RUN_POLICY = "run:"
+
+
+def run_policy(run_dir: str, cfg: Config) -> Callable[[np.ndarray], Any]:
+    """The greedy policy of the run in ``run_dir`` (its last checkpoint), refused unless the run
+    saw what the evaluation environment of ``cfg`` shows (task, frame stack, image size, ...)."""
+    from patchail.training.evaluation import RunLoadError, env_kwargs, load_run_agent
+
+    try:
+        run_cfg, agent, _ = load_run_agent(run_dir)
+    except RunLoadError as exc:
+        raise ReferenceError(str(exc)) from None
+    if run_cfg.task != cfg.task:
+        raise ReferenceError(f"{run_dir}: a run of {run_cfg.task}, not of --task {cfg.task}")
+    ours, theirs = env_kwargs(cfg), env_kwargs(run_cfg)
+    for key, value in ours.items():
+        if theirs[key] != value:
+            raise ReferenceError(f"{run_dir}: the run's {key}={theirs[key]!r} differs from this protocol's "
+                                 f"{value!r}; pass the run's --preset or --set {key}={theirs[key]}")
+    return lambda obs: agent.act(obs, 0, eval_mode=True)  # greedy: the step does not matter
+
+
 def reference_policy(name: str, env, seed: int) -> Callable[[np.ndarray], Any]:
-    """The policy ``name`` for ``env`` (observation -> action)."""
+    """The fixed policy ``name`` for ``env`` (observation -> action)."""
     from gymnasium import spaces
 
     space = env.action_space
@@ -80,19 +106,23 @@ def reference_policy(name: str, env, seed: int) -> Callable[[np.ndarray], Any]:
             return lambda obs: index
         raise ReferenceError(f"{env.task} has no action {wanted.upper()!r}; its actions: "
                              + ", ".join(n.upper() for n in names))
-    choices = ["random", *(["always-<ACTION>"] if discrete else ["zero"])]
+    choices = ["random", *(["always-<ACTION>"] if discrete else ["zero"]), f"{RUN_POLICY}DIR"]
     raise ReferenceError(f"unknown reference policy {name!r} for this task; choices: {', '.join(choices)}")
 
 
 def evaluate_reference(cfg: Config, policy: str, evaluations: int = 1) -> ReferenceResult:
-    """Score ``policy`` as a run of ``cfg`` would be scored over its first ``evaluations`` evaluations."""
+    """Score ``policy`` (a fixed policy's name, or ``run:DIR``) as a run of ``cfg`` would be scored
+    over its first ``evaluations`` evaluations."""
     from patchail.training.evaluation import make_eval_env, play_episodes
 
     if evaluations < 1:
         raise ReferenceError(f"--evaluations must be at least 1, got {evaluations}")
     env = make_eval_env(cfg)
     try:
-        act = reference_policy(policy, env, cfg.seed)
+        if policy.startswith(RUN_POLICY):
+            act = run_policy(policy.removeprefix(RUN_POLICY), cfg)
+        else:
+            act = reference_policy(policy, env, cfg.seed)
         frames = [i * cfg.eval_every_frames for i in range(evaluations)]
         scores = [play_episodes(env, act, cfg.seed, frame, cfg.eval_episodes) for frame in frames]
     finally:

@@ -18,7 +18,6 @@ from __future__ import annotations
 import base64
 import html
 import io
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -31,7 +30,6 @@ from patchail.errors import PatchailError
 from patchail.explain.maps import GRADCAM_LABELS, attention_weighted, grad_cam, pixel_reward_map, spatial_attention
 from patchail.rewards import reward_from_logits
 from patchail.io import atomic_write_bytes, atomic_write_json
-from patchail.rundir import CONFIG_NAME, RunDir, load_checkpoint
 
 SAMPLE_KINDS = ("expert", "agent", "random")
 
@@ -65,38 +63,16 @@ def frame_channels(cfg) -> int:
 def load_run(run_dir: str | Path, checkpoint: str | Path | None = None):
     """``(cfg, agent, frame)`` of a run's checkpoint (the imitation agent with its discriminator)."""
     from patchail.agents import IMITATION_METHODS, method_class, methods_where
-    from patchail.agents.registry import config_from_dict
-    from patchail.config import ConfigError
+    from patchail.training.evaluation import RunLoadError, load_run_agent, read_run_config
 
-    run = Path(run_dir)
-    rundir = RunDir(run)
-    if not rundir.config.is_file():
-        raise ExplainError(f"{run}: not a run directory (no {CONFIG_NAME})")
     try:
-        cfg = config_from_dict(json.loads(rundir.config.read_text()))
-    except (json.JSONDecodeError, ConfigError, TypeError) as exc:
-        raise ExplainError(f"{rundir.config}: unreadable config ({exc})") from None
-    if cfg.method not in IMITATION_METHODS or not method_class(cfg.method).has_discriminator:
-        raise ExplainError(f"{run}: method {cfg.method!r} has no discriminator to explain "
-                           f"(explain needs one of {', '.join(methods_where(has_discriminator=True))})")
-    path = Path(checkpoint) if checkpoint else rundir.checkpoint
-    if not path.is_file():
-        raise ExplainError(f"{run}: no checkpoint ({path.name}) yet; train first or pass --checkpoint")
-    state = load_checkpoint(path, map_location="cpu")
-    cfg = cfg.replace(device="cpu")
-    obs_shape = (frame_channels(cfg) * cfg.frame_stack, cfg.image_size, cfg.image_size)
-    domain = domain_of(cfg.task)
-    if domain.num_actions is not None:
-        action_dim = domain.num_actions(cfg.task)
-    else:
-        actor = state["agent"]["actor"]
-        last = max((k for k in actor if k.startswith("policy.") and k.endswith(".weight")),
-                   key=lambda k: int(k.split(".")[1]))
-        action_dim = actor[last].shape[0]  # the policy MLP's output layer
-    agent = method_class(cfg.method)(obs_shape, action_dim, cfg)
-    agent.load_state_dict(state["agent"])
-    agent.train(False)
-    return cfg, agent, int(state["counters"]["frame"])
+        cfg = read_run_config(run_dir)
+        if cfg.method not in IMITATION_METHODS or not method_class(cfg.method).has_discriminator:
+            raise ExplainError(f"{run_dir}: method {cfg.method!r} has no discriminator to explain "
+                               f"(explain needs one of {', '.join(methods_where(has_discriminator=True))})")
+        return load_run_agent(run_dir, checkpoint)
+    except RunLoadError as exc:
+        raise ExplainError(str(exc)) from None
 
 
 def collect(cfg, agent, kind: str, steps: int, seed: int, demos_path: str | None) -> Samples:

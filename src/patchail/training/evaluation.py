@@ -10,12 +10,15 @@ reference policy (always UP, uniform random) is scored exactly as a learned one.
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
 
 from patchail.config import Config
 from patchail.envs import make_env
+from patchail.errors import PatchailError
 
 #: the evaluation environment's seed is the run's seed plus this
 EVAL_SEED_OFFSET = 10_000
@@ -49,3 +52,51 @@ def play_episodes(env, act: Callable[[np.ndarray], Any], seed: int, frame: int, 
             done = terminated or truncated
         returns.append(total)
     return returns
+
+
+# ---------------------------------------------------------------------- a saved run's policy
+class RunLoadError(PatchailError, ValueError):
+    """A run directory whose agent cannot be rebuilt; one line naming the problem."""
+
+
+def read_run_config(run_dir: str | Path) -> Config:
+    """The config a run directory was trained with (its ``config.json``), checked."""
+    from patchail.agents.registry import config_from_dict
+    from patchail.config import ConfigError
+    from patchail.rundir import CONFIG_NAME, RunDir
+
+    rundir = RunDir(Path(run_dir))
+    if not rundir.config.is_file():
+        raise RunLoadError(f"{run_dir}: not a run directory (no {CONFIG_NAME})")
+    try:
+        return config_from_dict(json.loads(rundir.config.read_text()))
+    except (json.JSONDecodeError, ConfigError, TypeError) as exc:
+        raise RunLoadError(f"{rundir.config}: unreadable config ({exc})") from None
+
+
+def load_run_agent(run_dir: str | Path, checkpoint: str | Path | None = None):
+    """``(cfg, agent, frame)``: the agent of a run's checkpoint (``RUN/checkpoint.pt`` unless
+    ``checkpoint``) on the CPU, in eval mode, and the frame it was saved at. Any method: the
+    base learner of an ``rl`` run, an imitation method with its discriminator."""
+    from patchail.agents import make_agent
+    from patchail.domains import domain_of
+    from patchail.rundir import RunDir, load_checkpoint
+
+    cfg = read_run_config(run_dir).replace(device="cpu")
+    path = Path(checkpoint) if checkpoint else RunDir(Path(run_dir)).checkpoint
+    if not path.is_file():
+        raise RunLoadError(f"{run_dir}: no checkpoint ({path.name}) yet; train first or pass --checkpoint")
+    state = load_checkpoint(path, map_location="cpu")
+    domain = domain_of(cfg.task)
+    obs_shape = (domain.frame_channels * cfg.frame_stack, cfg.image_size, cfg.image_size)
+    if domain.num_actions is not None:
+        action_dim = domain.num_actions(cfg.task)
+    else:  # continuous control: the width of the policy MLP's output layer
+        actor = state["agent"]["actor"]
+        last = max((k for k in actor if k.startswith("policy.") and k.endswith(".weight")),
+                   key=lambda k: int(k.split(".")[1]))
+        action_dim = actor[last].shape[0]
+    agent = make_agent(obs_shape, action_dim, cfg)
+    agent.load_state_dict(state["agent"])
+    agent.train(False)
+    return cfg, agent, int(state["counters"]["frame"])
