@@ -52,6 +52,28 @@ def test_seed_plus_actions_replays_exactly():
     assert c != a
 
 
+def test_a_seeded_reset_starts_the_same_game_whatever_was_played_before():
+    # evaluation episodes are reset with their own seeds on one environment: an episode must not
+    # depend on the games before it (the emulator's generator used to carry over)
+    def up_episode(env, seed):
+        env.reset(seed=seed)
+        total, hashes = 0.0, []
+        for step in range(600):
+            # mostly UP (crossings, whose count depends on the cars met), a NOOP in four steps
+            # so that the seed's sticky repeats change the game
+            obs, r, *_ = env.step((1, 1, 1, 0)[step % 4])
+            total += r
+            hashes.append(hashlib.sha1(obs.tobytes()).hexdigest())
+        return total, hashes
+
+    fresh = up_episode(AtariEnv("freeway", seed=10_001), 7)
+    played = AtariEnv("freeway", seed=10_001)
+    up_episode(played, 3)
+    up_episode(played, 4)
+    assert up_episode(played, 7) == fresh and fresh[0] >= 5
+    assert up_episode(played, 8)[1] != fresh[1]  # another seed: other sticky repeats, another game
+
+
 def test_a_planners_clone_and_restore_leave_the_trajectory_unchanged():
     actions = np.random.default_rng(4).integers(0, 3, 120)
     reference, _ = episode_hashes("freeway", 1, actions)

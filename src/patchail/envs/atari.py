@@ -44,6 +44,13 @@ def atari_rom(task: str) -> str:
     return next(v for k, v in available.items() if k.replace("_", "") == game.lower().replace("_", ""))
 
 
+def roms_path(rom: str) -> str:
+    """The file of an ale-py ROM id."""
+    from ale_py import roms
+
+    return roms.get_rom_path(rom)
+
+
 def atari_num_actions(task: str) -> int:
     """Size of an Atari game's minimal action set (the learner's ``Discrete(n)``)."""
     from ale_py import ALEInterface, LoggerMode, roms
@@ -64,7 +71,7 @@ class AtariEnv:
 
     def __init__(self, task: str, seed: int = 0, frame_skip: int = 4, frame_stack: int = 4, image_size: int = 84,
                  sticky: float = 0.25, max_episode_steps: int = 20_000) -> None:
-        from ale_py import ALEInterface, LoggerMode, roms
+        from ale_py import ALEInterface, LoggerMode
 
         ALEInterface.setLoggerMode(LoggerMode.Error)
         self.task, self.rom = task, atari_rom(task)
@@ -74,7 +81,7 @@ class AtariEnv:
         self.ale.setFloat("repeat_action_probability", 0.0)  # stickiness is drawn here (module doc)
         self.ale.setInt("frame_skip", 1)
         self.ale.setInt("random_seed", int(seed) % 2**31)
-        self.ale.loadROM(roms.get_rom_path(self.rom))
+        self.ale.loadROM(roms_path(self.rom))
         self.actions = list(self.ale.getMinimalActionSet())
         self.rng = np.random.default_rng(seed)
         self.action_space = spaces.Discrete(len(self.actions), seed=seed)
@@ -100,6 +107,10 @@ class AtariEnv:
     def reset(self, seed: int | None = None, options: dict | None = None):
         if seed is not None:  # a fresh stream (evaluation episodes seed each one)
             self.rng = np.random.default_rng(seed)
+            # the emulator's own generator too: reset_game() alone carries its state over from the
+            # episodes played before, so the same seed would start a different game
+            self.ale.setInt("random_seed", int(seed) % 2**31)
+            self.ale.loadROM(roms_path(self.rom))
         self.ale.reset_game()
         self._previous, self._steps = 0, 0
         frame = self._resize(self._screen())
