@@ -2,7 +2,8 @@
 
 A run's evaluation at frame F plays ``eval_episodes`` episodes on its own evaluation environment
 (seeded ``seed + 10 000``, apart from the training one), episode e reset with the seed drawn from
-``SeedSequence([seed, F, e])``, and scores each by its true return. On Atari that is the paper's
+``SeedSequence([seed, F, e])`` (on Atari the seed reloads the emulator as well, so an episode does
+not depend on the games played before it), and scores each by its true return. On Atari that is the paper's
 protocol: sticky actions (0.25), 4 emulator frames per agent step, a game to its end. Trainer
 and :mod:`patchail.experiments.reference` both play through :func:`play_episodes`, so a fixed
 reference policy (always UP, uniform random) is scored exactly as a learned one.
