@@ -325,6 +325,24 @@ def test_table_cells_of_one_seed_have_no_spread(tmp_path):
     assert cells[1] == ["—", "—"]  # no seed reached 3000 frames, whatever the sweep's size
 
 
+def test_atari_evaluations_count_at_the_schedule_frame_they_stand_for(tmp_path):
+    from patchail.agents import make_config
+    from patchail.experiments.report import collect_runs, group_runs, scheduled_frame
+    from patchail.io import atomic_write_json, write_csv
+
+    # Atari: 4 frames an agent step, an evaluation on the first step at or past 40 000 frames
+    assert [scheduled_frame(f, 40_000, 4) for f in (0, 40_003, 80_000, 119_999, 120_002)] == \
+        [0, 40_000, 80_000, 119_999, 120_000]
+    assert scheduled_frame(123_456, 10_000, 8) == 123_456  # a run stopped between points keeps its frame
+    for seed, frames in ((1, (0, 40_003, 80_002)), (2, (0, 40_001, 80_003))):
+        run = tmp_path / "freeway" / "patchail" / f"seed{seed}"
+        atomic_write_json(run / "config.json", make_config("cpu", task="freeway", method="patchail", seed=seed,
+                                                           frames=80_000).to_dict())
+        write_csv(run / "eval.csv", ["frame", "return"], [{"frame": f, "return": 20.0 + seed} for f in frames])
+    (group,) = group_runs(collect_runs(tmp_path)).values()
+    assert group.at(40_000) == [21.0, 22.0] and group.at(80_000) == [21.0, 22.0]  # both seeds, one point
+
+
 def test_report_draws_similarity_curves_and_the_expert_line(tmp_path):
     from patchail.experiments.report import collect_runs, group_runs, task_figure
 

@@ -2,7 +2,10 @@
 
 Works on partial results: a cell counts only the seeds whose ``eval.csv`` has a row at exactly
 the requested frame (``n=k/K`` marks missing seeds; ``—`` marks a cell no seed reached), and a
-curve point averages the seeds that reached it. Nothing is interpolated or invented.
+curve point averages the seeds that reached it. Nothing is interpolated or invented. An
+evaluation counts at the frame of its schedule it stands for (:func:`scheduled_frame`): on Atari
+it falls on the first agent step at or past that frame (40 003 for 40 000), a few frames apart
+from seed to seed.
 
 Runs are named by their directory. A sweep's run ``[PREFIX/]TASK/LABEL/seedS`` is seed S of the row
 ``[PREFIX/]LABEL``; any other run directory is a row of its own, named by its path under the results
@@ -39,6 +42,14 @@ class ReportError(PatchailError, ValueError):
 
 #: config keys that do not change what a run computes: two runs differing only in these are one experiment
 _NOT_THE_EXPERIMENT = ("num_threads", "device", "max_minutes", "frames", "stop_return")
+
+
+def scheduled_frame(frame: int, every: int, step_frames: int) -> int:
+    """The frame of the evaluation schedule (0, ``every``, 2 ``every``, ...) that an evaluation
+    logged at ``frame`` stands for: the schedule point below it when it lies less than one agent
+    step (``step_frames`` frames) past it, else ``frame`` itself (a run stopped between points)."""
+    past = frame % every if every > 0 else 0
+    return frame - past if past < step_frames else frame
 
 
 @dataclass
@@ -96,9 +107,10 @@ def collect_runs(results: str | Path) -> list[Run]:
         parts = run.relative_to(results).parts
         label = run_label(parts, cfg["task"], int(cfg["seed"]), method)
         evals = {}
+        every, step_frames = int(cfg.get("eval_every_frames", 0)), int(cfg.get("action_repeat", 1))
         for row in read_csv(RunDir(run).eval_log):
             try:
-                evals[int(row["frame"])] = float(row["return"])
+                evals[scheduled_frame(int(row["frame"]), every, step_frames)] = float(row["return"])
             except (KeyError, ValueError):
                 continue
         train = read_csv(RunDir(run).train_log)
