@@ -28,7 +28,7 @@ RESULTS, IMAGES = DOCS / "results", DOCS / "images"
 PAPER_EXPERT = 859.0  # the paper's DrQ-v2 expert on cartpole_swingup, Table 1
 DEMOS_RETURN = 780.7  # the bundled demos (scripted swing-up + LQR), docs/demos.md
 FREEWAY_DEMOS = 27.2  # the bundled Freeway demos, docs/demos.md
-FREEWAY_ALWAYS_UP = 21.3  # `patchail reference --task freeway --policy always-up --evaluations 10`
+FREEWAY_ALWAYS_UP = 21.0  # `patchail reference --task freeway --policy always-up --evaluations 10`
 BUDGET_MIN = 90  # --minutes of benchmarks/learning_check.sh
 
 # one colour per method, the same in every figure
