@@ -44,13 +44,6 @@ def atari_rom(task: str) -> str:
     return next(v for k, v in available.items() if k.replace("_", "") == game.lower().replace("_", ""))
 
 
-def roms_path(rom: str) -> str:
-    """The file of an ale-py ROM id."""
-    from ale_py import roms
-
-    return roms.get_rom_path(rom)
-
-
 def atari_num_actions(task: str) -> int:
     """Size of an Atari game's minimal action set (the learner's ``Discrete(n)``)."""
     from ale_py import ALEInterface, LoggerMode, roms
@@ -71,17 +64,18 @@ class AtariEnv:
 
     def __init__(self, task: str, seed: int = 0, frame_skip: int = 4, frame_stack: int = 4, image_size: int = 84,
                  sticky: float = 0.25, max_episode_steps: int = 20_000) -> None:
-        from ale_py import ALEInterface, LoggerMode
+        from ale_py import ALEInterface, LoggerMode, roms
 
         ALEInterface.setLoggerMode(LoggerMode.Error)
         self.task, self.rom = task, atari_rom(task)
+        self._rom_path = roms.get_rom_path(self.rom)
         self.frame_skip, self.frame_stack, self.image_size = frame_skip, frame_stack, image_size
         self.sticky, self.max_episode_steps = sticky, max_episode_steps
         self.ale = ALEInterface()
         self.ale.setFloat("repeat_action_probability", 0.0)  # stickiness is drawn here (module doc)
         self.ale.setInt("frame_skip", 1)
         self.ale.setInt("random_seed", int(seed) % 2**31)
-        self.ale.loadROM(roms_path(self.rom))
+        self.ale.loadROM(self._rom_path)
         self.actions = list(self.ale.getMinimalActionSet())
         self.rng = np.random.default_rng(seed)
         self.action_space = spaces.Discrete(len(self.actions), seed=seed)
@@ -110,7 +104,7 @@ class AtariEnv:
             # the emulator's own generator too: reset_game() alone carries its state over from the
             # episodes played before, so the same seed would start a different game
             self.ale.setInt("random_seed", int(seed) % 2**31)
-            self.ale.loadROM(roms_path(self.rom))
+            self.ale.loadROM(self._rom_path)
         self.ale.reset_game()
         self._previous, self._steps = 0, 0
         frame = self._resize(self._screen())
