@@ -98,6 +98,18 @@ def test_state_replay_renders_the_same_frame():
     np.testing.assert_array_equal(other.render_state(state), obs[-3:])
 
 
+def test_a_state_renders_as_in_the_agents_episodes_on_a_task_that_was_never_reset():
+    # finger_spin hides its target and tip sites when an episode starts; demo frames are rendered
+    # by an environment that has run no episode, and must not show them
+    env = make_env("finger_spin", seed=1, image_size=48)
+    env.reset()
+    for _ in range(5):
+        obs, *_, info = env.step(env.action_space.sample())
+    fresh = make_env("finger_spin", seed=7, image_size=48)
+    np.testing.assert_array_equal(fresh.render_state(info["physics_states"][-1]), obs[-3:])
+    np.testing.assert_array_equal(fresh.render_state(info["physics_states"][0]), env.render_state(info["physics_states"][0]))
+
+
 def test_fast_render_changes_pixels_not_shapes():
     slow = make_env("cheetah_run", seed=0, image_size=32).reset()[0]
     fast = make_env("cheetah_run", seed=0, image_size=32, fast_render=True).reset()[0]

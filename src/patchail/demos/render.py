@@ -20,6 +20,12 @@ from patchail.demos.cache import default_cache_dir, file_digest, frames_cache
 from patchail.demos.format import Demos, DemoFormatError
 
 
+#: Part of the frame cache's key: bumped whenever the frames rendered from the same demo file and
+#: settings change, so that no cache keeps the old ones. 2: finger_spin rendered as after a reset
+#: (its target and tip hidden), as the agent sees it.
+RENDER_VERSION = 2
+
+
 class RendererMismatchWarning(UserWarning):
     """The local renderer draws the reference frames differently from the recording machine."""
 
@@ -78,7 +84,8 @@ def cached_frames(demos: Demos, image_size: int, action_repeat: int, fast_render
     """:func:`render_frames`, cached on disk by file content and render settings."""
     cache_dir = Path(cache_dir) if cache_dir is not None else default_cache_dir()
     key = (f"{file_digest(demos.path) if os.path.isfile(demos.path) else 'mem'}-{demos.num_episodes}ep-"
-           f"{image_size}px-r{action_repeat}-{'fast' if fast_render else 'std'}-cam{demos.meta.get('camera')}")
+           f"{image_size}px-r{action_repeat}-{'fast' if fast_render else 'std'}-cam{demos.meta.get('camera')}"
+           f"-v{RENDER_VERSION}")
     make = lambda: render_frames(demos, image_size, action_repeat, fast_render)  # noqa: E731
     if key.startswith("mem"):
         return make()

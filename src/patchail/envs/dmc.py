@@ -94,6 +94,13 @@ class DMCEnv:
         self.fast_render = fast_render
         self.obs_type = obs_type
         self._env = suite.load(domain, name, task_kwargs={"random": seed})
+        # An episode start can change the model, not only the state: finger_spin hides its target
+        # and tip sites. Start one now, with the task's random state put back after it, so that
+        # every image, of a state set by render_state too, shows the model the agent's episodes
+        # have, and the episodes that follow start where they would have.
+        random_state = self._env.task.random.get_state()
+        self._env.reset()
+        self._env.task.random.set_state(random_state)
         spec = self._env.action_spec()
         self._low = spec.minimum.astype(np.float64)
         self._high = spec.maximum.astype(np.float64)
@@ -161,7 +168,11 @@ class DMCEnv:
             self.physics.set_state(np.asarray(state, dtype=np.float64))
 
     def render_state(self, state: np.ndarray) -> np.ndarray:
-        """Set the simulator to ``state`` and return its image ``(3, H, W)``."""
+        """Set the simulator to ``state`` and return its image ``(3, H, W)``, as the agent sees it.
+
+        Model changes drawn at random per episode (a reacher's target) are not part of ``state``,
+        and are not restored.
+        """
         self.set_physics_state(state)
         return self.render_frame()
 
