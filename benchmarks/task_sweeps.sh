@@ -7,7 +7,8 @@
 #      every 2 agent steps: the ceiling of the learner they share, and half the cost of the
 #      `rl` preset's 64 px and update every step);
 #   2. walker_stand: patchail with the paper's (s, s') discriminator input, 3 seeds, and the
-#      preset for 400K frames instead of 200K, 2 seeds;
+#      preset for 400K frames instead of 200K, 2 seeds; finger_spin: the same two settings,
+#      2 seeds each;
 #   3. freeway: patchail, 2 seeds, the preset's 400K frames, and for 1M frames.
 # Results go to ${OUT:-runs/tasks}/<sweep>; runs kept in docs/results/comparison/<sweep> are
 # copied in first. TASKS="walker_stand" limits step 1.
@@ -31,6 +32,12 @@ $P sweep "${two[@]}" --tasks walker_stand --methods patchail --set disc_pair=tru
 keep long_walker_stand
 $P sweep "${two[@]}" --tasks walker_stand --methods patchail --set frames=400000 --seeds 1-2 \
     --out "$OUT/long_walker_stand"
+keep pair_finger_spin
+$P sweep "${two[@]}" --tasks finger_spin --methods patchail --set disc_pair=true --set disc_frames=0 \
+    --seeds 1-2 --out "$OUT/pair_finger_spin"
+keep long_finger_spin
+$P sweep "${two[@]}" --tasks finger_spin --methods patchail --set frames=400000 --seeds 1-2 \
+    --out "$OUT/long_finger_spin"
 keep methods_freeway
 $P sweep "${two[@]}" --tasks freeway --methods patchail --seeds 1-2 --out "$OUT/methods_freeway"
 $P sweep "${two[@]}" --tasks freeway --methods patchail --set frames=1000000 --seeds 1-2 --out "$OUT/methods_freeway"
