@@ -26,18 +26,15 @@ for task in $TASKS; do
   $P sweep "${two[@]}" --tasks "$task" --methods rl --set image_size=56 --set update_every_steps=2 \
       --seeds 1-2 --out "$OUT/methods_$task"
 done
-keep pair_walker_stand
-$P sweep "${two[@]}" --tasks walker_stand --methods patchail --set disc_pair=true --set disc_frames=0 \
-    --seeds 1-3 --out "$OUT/pair_walker_stand"
-keep long_walker_stand
-$P sweep "${two[@]}" --tasks walker_stand --methods patchail --set frames=400000 --seeds 1-2 \
-    --out "$OUT/long_walker_stand"
-keep pair_finger_spin
-$P sweep "${two[@]}" --tasks finger_spin --methods patchail --set disc_pair=true --set disc_frames=0 \
-    --seeds 1-2 --out "$OUT/pair_finger_spin"
-keep long_finger_spin
-$P sweep "${two[@]}" --tasks finger_spin --methods patchail --set frames=400000 --seeds 1-2 \
-    --out "$OUT/long_finger_spin"
+for task in walker_stand finger_spin; do
+  seeds=$([ "$task" = walker_stand ] && echo 1-3 || echo 1-2)
+  keep "pair_$task"
+  $P sweep "${two[@]}" --tasks "$task" --methods patchail --set disc_pair=true --set disc_frames=0 \
+      --seeds "$seeds" --out "$OUT/pair_$task"
+  keep "long_$task"
+  $P sweep "${two[@]}" --tasks "$task" --methods patchail --set frames=400000 --seeds 1-2 \
+      --out "$OUT/long_$task"
+done
 keep methods_freeway
 $P sweep "${two[@]}" --tasks freeway --methods patchail --seeds 1-2 --out "$OUT/methods_freeway"
 $P sweep "${two[@]}" --tasks freeway --methods patchail --set frames=1000000 --seeds 1-2 --out "$OUT/methods_freeway"
