@@ -6,10 +6,11 @@
 #      reward (`rl`), 2 seeds, with the imitation methods' learner settings (56 px, an update
 #      every 2 agent steps: the ceiling of the learner they share, and half the cost of the
 #      `rl` preset's 64 px and update every step);
-#   2. walker_stand: patchail with the paper's (s, s') discriminator input, 3 seeds, and the
-#      preset for 400K frames instead of 200K, 2 seeds; finger_spin: the same two settings,
-#      2 seeds each;
-#   3. freeway: patchail, 2 seeds, the preset's 400K frames, and for 1M frames.
+#   2. walker_stand and finger_spin: patchail with the paper's (s, s') discriminator input,
+#      3 seeds, and the preset for 400K frames instead of 200K, 2 seeds; on finger_spin also
+#      DrQ-v2 on the true reward for 400K frames, 1 seed;
+#   3. freeway: patchail, 2 seeds, the preset's 400K frames, and for 1M frames; then the
+#      patch rewards aggregated by `min` instead of `mean`, for the preset's 400K frames, 2 seeds.
 # Results go to ${OUT:-runs/tasks}/<sweep>; runs kept in docs/results/comparison/<sweep> are
 # copied in first. TASKS="walker_stand" limits step 1.
 set -euo pipefail
@@ -27,14 +28,18 @@ for task in $TASKS; do
       --seeds 1-2 --out "$OUT/methods_$task"
 done
 for task in walker_stand finger_spin; do
-  seeds=$([ "$task" = walker_stand ] && echo 1-3 || echo 1-2)
   keep "pair_$task"
   $P sweep "${two[@]}" --tasks "$task" --methods patchail --set disc_pair=true --set disc_frames=0 \
-      --seeds "$seeds" --out "$OUT/pair_$task"
+      --seeds 1-3 --out "$OUT/pair_$task"
   keep "long_$task"
   $P sweep "${two[@]}" --tasks "$task" --methods patchail --set frames=400000 --seeds 1-2 \
       --out "$OUT/long_$task"
 done
+$P sweep "${two[@]}" --tasks finger_spin --methods rl --set image_size=56 --set update_every_steps=2 \
+    --set frames=400000 --seeds 1 --out "$OUT/long_finger_spin"
 keep methods_freeway
 $P sweep "${two[@]}" --tasks freeway --methods patchail --seeds 1-2 --out "$OUT/methods_freeway"
 $P sweep "${two[@]}" --tasks freeway --methods patchail --set frames=1000000 --seeds 1-2 --out "$OUT/methods_freeway"
+keep aggregation_freeway
+$P sweep "${two[@]}" --tasks freeway --methods patchail --set aggregation=min --seeds 1-2 \
+    --out "$OUT/aggregation_freeway"
