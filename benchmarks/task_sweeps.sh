@@ -21,10 +21,11 @@ P=.venv/bin/patchail
 keep() { [ -d "docs/results/comparison/$1" ] && .venv/bin/python benchmarks/archive_runs.py \
   "docs/results/comparison/$1" "$OUT/$1" || true; }
 two=(--workers 2 --set num_threads=1)
+learner=(--set image_size=56 --set update_every_steps=2)  # the imitation methods' learner, for `rl`
 for task in $TASKS; do
   keep "methods_$task"
   $P sweep "${two[@]}" --tasks "$task" --methods patchail shared-enc bc --seeds 1-3 --out "$OUT/methods_$task"
-  $P sweep "${two[@]}" --tasks "$task" --methods rl --set image_size=56 --set update_every_steps=2 \
+  $P sweep "${two[@]}" --tasks "$task" --methods rl "${learner[@]}" \
       --seeds 1-2 --out "$OUT/methods_$task"
 done
 for task in walker_stand finger_spin; do
@@ -35,7 +36,7 @@ for task in walker_stand finger_spin; do
   $P sweep "${two[@]}" --tasks "$task" --methods patchail --set frames=400000 --seeds 1-2 \
       --out "$OUT/long_$task"
 done
-$P sweep "${two[@]}" --tasks finger_spin --methods rl --set image_size=56 --set update_every_steps=2 \
+$P sweep "${two[@]}" --tasks finger_spin --methods rl "${learner[@]}" \
     --set frames=400000 --seeds 1 --out "$OUT/long_finger_spin"
 keep methods_freeway
 $P sweep "${two[@]}" --tasks freeway --methods patchail --seeds 1-2 --out "$OUT/methods_freeway"
