@@ -7,12 +7,12 @@
 #      every 2 agent steps: the ceiling of the learner they share, and half the cost of the
 #      `rl` preset's 64 px and update every step);
 #   2. walker_stand and finger_spin: patchail with the paper's (s, s') discriminator input,
-#      3 seeds, and the preset for 400K frames instead of 200K (walker_stand: 3 seeds, and
-#      shared-enc for 400K frames, 2 seeds; finger_spin: 2 seeds, and DrQ-v2 on the true reward
-#      for 400K frames, 1 seed);
+#      3 seeds, and the preset for 400K frames instead of 200K, 2 seeds; on finger_spin also
+#      DrQ-v2 on the true reward for 400K frames, 1 seed;
 #   3. freeway: patchail, 2 seeds, the preset's 400K frames, and for 1M frames; then the
 #      patch rewards aggregated by `min` instead of `mean`, for the preset's 400K frames, 2 seeds;
-#      then the paper's discriminator width 32 instead of 8, 400K frames, 1 seed.
+#      then the discriminator's Adam learning rate 5e-4 (the DMC rows') instead of 1e-4,
+#      400K frames, 2 seeds.
 # Results go to ${OUT:-runs/tasks}/<sweep>; runs kept in docs/results/comparison/<sweep> are
 # copied in first. TASKS="walker_stand" limits step 1.
 set -euo pipefail
@@ -35,12 +35,9 @@ for task in walker_stand finger_spin; do
   $P sweep "${two[@]}" --tasks "$task" --methods patchail --set disc_pair=true --set disc_frames=0 \
       --seeds 1-3 --out "$OUT/pair_$task"
   keep "long_$task"
-  seeds=1-2; [ "$task" = walker_stand ] && seeds=1-3
-  $P sweep "${two[@]}" --tasks "$task" --methods patchail --set frames=400000 --seeds $seeds \
+  $P sweep "${two[@]}" --tasks "$task" --methods patchail --set frames=400000 --seeds 1-2 \
       --out "$OUT/long_$task"
 done
-$P sweep "${two[@]}" --tasks walker_stand --methods shared-enc --set frames=400000 --seeds 1-2 \
-    --out "$OUT/long_walker_stand"
 $P sweep "${two[@]}" --tasks finger_spin --methods rl "${learner[@]}" \
     --set frames=400000 --seeds 1 --out "$OUT/long_finger_spin"
 keep methods_freeway
@@ -49,6 +46,6 @@ $P sweep "${two[@]}" --tasks freeway --methods patchail --set frames=1000000 --s
 keep aggregation_freeway
 $P sweep "${two[@]}" --tasks freeway --methods patchail --set aggregation=min --seeds 1-2 \
     --out "$OUT/aggregation_freeway"
-keep width_freeway
-$P sweep "${two[@]}" --tasks freeway --methods patchail --set disc_width=32 --seeds 1 \
-    --out "$OUT/width_freeway"
+keep disclr_freeway
+$P sweep "${two[@]}" --tasks freeway --methods patchail --set disc_lr=0.0005 --seeds 1-2 \
+    --out "$OUT/disclr_freeway"
