@@ -37,7 +37,10 @@ def test_always_up_presses_up_and_random_draws_every_action():
 
 def test_reference_scores_follow_the_evaluation_seeds_and_always_up_crosses():
     cfg = _freeway(eval_episodes=2, eval_every_frames=1000)
-    up = evaluate_reference(cfg, "always-up", evaluations=2)
+    lines = []
+    up = evaluate_reference(cfg, "always-up", evaluations=2, progress=lines.append)
+    assert [line.split(":")[1] for line in lines] == [" evaluation 1/2 (frame 0)", " evaluation 2/2 (frame 1000)"]
+    assert lines[1].endswith(f"mean {np.mean(up.evaluations[1]):.1f} over 2 episode(s)")
     assert up.frames == [0, 1000] and [len(ev) for ev in up.evaluations] == [2, 2]
     # the same episodes by hand: the run's eval environment, reset with the seed of (seed, frame, episode)
     env = make_eval_env(cfg)
@@ -66,6 +69,7 @@ def test_cli_reference_prints_a_table_and_names_a_bad_policy():
     (row,) = json.loads(proc.stdout, parse_constant=no_constants)  # strict JSON: one episode has a null std
     assert row["policy"] == "always-up" and row["episodes"] == 1 and row["return_std"] is None
     assert row["return_mean"] == row["evaluations"][0][0] >= 1
+    assert proc.stderr.strip().endswith(f"evaluation 1/1 (frame 0): mean {row['return_mean']:.1f} over 1 episode(s)")
     proc = subprocess.run(PATCHAIL + ["reference", "--task", "cartpole_swingup", "--policy", "always-up", *sets],
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr

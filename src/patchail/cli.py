@@ -238,7 +238,8 @@ def cmd_reference(args) -> int:
     cfg = make_config(preset, task=args.task, method=RL, seed=args.seed, **_parse_sets(args.set))
     results = []
     for policy in args.policy:
-        results.append(evaluate_reference(cfg, policy, evaluations=args.evaluations).summary())
+        results.append(evaluate_reference(cfg, policy, evaluations=args.evaluations,
+                                          progress=lambda line: print(line, file=sys.stderr, flush=True)).summary())
     if args.json:  # strict JSON: a spread of one value (NaN) is null
         print(json.dumps([_nan_to_null(r) for r in results], indent=2))
         return 0

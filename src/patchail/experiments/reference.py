@@ -110,9 +110,11 @@ def reference_policy(name: str, env, seed: int) -> Callable[[np.ndarray], Any]:
     raise ReferenceError(f"unknown reference policy {name!r} for this task; choices: {', '.join(choices)}")
 
 
-def evaluate_reference(cfg: Config, policy: str, evaluations: int = 1) -> ReferenceResult:
+def evaluate_reference(cfg: Config, policy: str, evaluations: int = 1,
+                       progress: Callable[[str], None] | None = None) -> ReferenceResult:
     """Score ``policy`` (a fixed policy's name, or ``run:DIR``) as a run of ``cfg`` would be scored
-    over its first ``evaluations`` evaluations."""
+    over its first ``evaluations`` evaluations. ``progress``, if given, receives one line after
+    each evaluation: a 30-game reference of a network takes minutes on 2 cores."""
     from patchail.training.evaluation import make_eval_env, play_episodes
 
     if evaluations < 1:
@@ -124,7 +126,12 @@ def evaluate_reference(cfg: Config, policy: str, evaluations: int = 1) -> Refere
         else:
             act = reference_policy(policy, env, cfg.seed)
         frames = [i * cfg.eval_every_frames for i in range(evaluations)]
-        scores = [play_episodes(env, act, cfg.seed, frame, cfg.eval_episodes) for frame in frames]
+        scores = []
+        for i, frame in enumerate(frames):
+            scores.append(play_episodes(env, act, cfg.seed, frame, cfg.eval_episodes))
+            if progress is not None:
+                progress(f"reference {policy}: evaluation {i + 1}/{evaluations} (frame {frame}): "
+                         f"mean {np.mean(scores[-1]):.1f} over {len(scores[-1])} episode(s)")
     finally:
         env.close()
     return ReferenceResult(cfg.task, policy, cfg.seed, frames, scores)
