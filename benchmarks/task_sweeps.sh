@@ -12,7 +12,8 @@
 #   3. freeway: patchail, 2 seeds, the preset's 400K frames, and for 1M frames; then the
 #      patch rewards aggregated by `min` instead of `mean`, for the preset's 400K frames, 2 seeds;
 #      then the discriminator's Adam learning rate 5e-4 (the DMC rows') instead of 1e-4,
-#      400K frames, 2 seeds.
+#      400K and 700K frames, 2 seeds; and the Dueling DQN learner on the true reward (`rl`), 400K frames,
+#      2 seeds: the ceiling of the learner PatchAIL uses at this budget.
 # Results go to ${OUT:-runs/tasks}/<sweep>; runs kept in docs/results/comparison/<sweep> are
 # copied in first. TASKS="walker_stand" limits step 1.
 set -euo pipefail
@@ -49,3 +50,7 @@ $P sweep "${two[@]}" --tasks freeway --methods patchail --set aggregation=min --
 keep disclr_freeway
 $P sweep "${two[@]}" --tasks freeway --methods patchail --set disc_lr=0.0005 --seeds 1-2 \
     --out "$OUT/disclr_freeway"
+$P sweep "${two[@]}" --tasks freeway --methods patchail --set disc_lr=0.0005 --set frames=700000 \
+    --seeds 1-2 --out "$OUT/disclr_freeway"
+keep rl_freeway
+$P sweep "${two[@]}" --tasks freeway --methods rl --seeds 1-2 --out "$OUT/rl_freeway"
