@@ -106,8 +106,14 @@ def test_a_run_is_scored_as_its_own_last_evaluation_scored_it(freeway_run):
     frame, ret = int(last[0]), float(last[2])
     assert frame == 800
     cfg = make_config("smoke", task="freeway", method=RL, seed=1, max_episode_steps=300, eval_episodes=2,
-                      eval_every_frames=frame)
-    result = evaluate_reference(cfg, f"run:{freeway_run}", evaluations=2)
+                      eval_every_frames=frame, num_threads=1)
+    threads = torch.get_num_threads()
+    try:
+        torch.set_num_threads(2)
+        result = evaluate_reference(cfg, f"run:{freeway_run}", evaluations=2)
+        assert torch.get_num_threads() == 1  # --set num_threads is the scoring's, as a run's
+    finally:
+        torch.set_num_threads(threads)
     assert result.frames == [0, 800] and result.policy == f"run:{freeway_run}"
     assert result.evaluation_means[1] == pytest.approx(ret)
     up = evaluate_reference(cfg, "always-up", evaluations=2)  # the same seeds, a different policy

@@ -69,8 +69,14 @@ RUN_POLICY = "run:"
 def run_policy(run_dir: str, cfg: Config) -> Callable[[np.ndarray], Any]:
     """The greedy policy of the run in ``run_dir`` (its last checkpoint), refused unless the run
     saw what the evaluation environment of ``cfg`` shows (task, frame stack, image size, ...)."""
+    import torch
+
+    from patchail.hardware import resolve_threads
     from patchail.training.evaluation import RunLoadError, env_kwargs, load_run_agent
 
+    # as a run's trainer does: two scorings side by side at every core each oversubscribe the
+    # cores, and a network of batch 1 then plays ~10 times slower
+    torch.set_num_threads(resolve_threads(cfg.num_threads))
     try:
         run_cfg, agent, _ = load_run_agent(run_dir)
     except RunLoadError as exc:
