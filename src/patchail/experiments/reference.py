@@ -74,8 +74,9 @@ def run_policy(run_dir: str, cfg: Config) -> Callable[[np.ndarray], Any]:
     from patchail.hardware import resolve_threads
     from patchail.training.evaluation import RunLoadError, env_kwargs, load_run_agent
 
-    # as a run's trainer does: two scorings side by side at every core each oversubscribe the
-    # cores, and a network of batch 1 then plays ~10 times slower
+    # as a run's trainer does: two scorings side by side, each at every core, oversubscribe the
+    # 2 cores, and a network of batch 1 then played 27 times slower (5.5 min against 12 s for
+    # 3 Freeway games)
     torch.set_num_threads(resolve_threads(cfg.num_threads))
     try:
         run_cfg, agent, _ = load_run_agent(run_dir)
