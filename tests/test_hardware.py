@@ -230,6 +230,16 @@ def test_machine_record_names_cpu_flags_precision_and_torch(monkeypatch):
     assert hw.parse_description("not a cpu line") is None
 
 
+def test_cpu_info_and_the_machine_record_keep_family_and_model_number(tmp_path):
+    path = tmp_path / "cpuinfo"
+    path.write_text("processor\t: 0\ncpu family\t: 26\nmodel\t\t: 2\nmodel name\t: AMD EPYC\nflags\t\t: avx2\n\n"
+                    "processor\t: 1\ncpu family\t: 99\nmodel\t\t: 98\nmodel name\t: other\n")
+    cpu = hw.cpu_info(path)
+    assert (cpu.model, cpu.family, cpu.model_number) == ("AMD EPYC", "26", "2")
+    record = hw.machine_record("fp32", "cpu", 0, cpu=cpu)
+    assert (record["cpu"], record["cpu_family"], record["cpu_model_number"]) == ("AMD EPYC", "26", "2")
+
+
 def test_a_resume_replaces_the_sessions_it_starts_over(tmp_path):
     from patchail.rundir import RunDir
     rundir = RunDir(tmp_path / "run")

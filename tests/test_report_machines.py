@@ -83,6 +83,17 @@ def test_runs_on_two_cpus_in_one_precision_get_a_footnote_not_a_refusal(tmp_path
     assert {r["precision"] for r in rep["rows"]} == {"fp32"}
 
 
+def test_two_epycs_of_one_model_name_are_told_apart_by_family_and_model(tmp_path):
+    """Two CPUs both named "AMD EPYC", one Zen 3 (family 25) and one Zen 5 (family 26), with the
+    same named flags: the footnote names each with its numbers."""
+    _run(tmp_path, 1, "fp32", cpu={**EPYC, "cpu_family": "25", "cpu_model_number": "17"})
+    _run(tmp_path, 2, "fp32", cpu={**EPYC, "cpu_family": "26", "cpu_model_number": "2"})
+    md = (write_report(tmp_path, out=tmp_path / "rep"), (tmp_path / "rep" / "table.md").read_text())[1]
+    assert _cells(md) == ["**21.5 ± 0.7** ‡1"]
+    note = next(ln for ln in md.splitlines() if ln.startswith("- ‡1:"))
+    assert "AMD EPYC (family 25, model 17) (seed 1)" in note and "AMD EPYC (family 26, model 2) (seed 2)" in note
+
+
 def test_an_old_run_reads_its_machine_from_the_run_header_of_its_log(tmp_path):
     from patchail.io import atomic_write_json, write_csv
     from patchail.agents import make_config

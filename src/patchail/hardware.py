@@ -26,6 +26,8 @@ NAMED_CPU_FLAGS = {"avx512f": "AVX-512", "amx_bf16": "AMX-BF16", "avx512_bf16": 
 class CPUInfo:
     model: str
     flags: frozenset[str]
+    family: str = ""  # /proc/cpuinfo "cpu family": tells apart CPUs of one model name ("AMD EPYC")
+    model_number: str = ""  # /proc/cpuinfo "model"
 
     @property
     def fast_bf16(self) -> bool:
@@ -55,7 +57,8 @@ def machine_record(precision: str, device: str, frame: int, cpu: CPUInfo | None 
     import torch
 
     cpu = cpu or cpu_info()
-    record = {"frame": int(frame), "time": time.time(), "cpu": cpu.model, "cpu_flags": cpu.named_flags(),
+    record = {"frame": int(frame), "time": time.time(), "cpu": cpu.model, "cpu_family": cpu.family,
+              "cpu_model_number": cpu.model_number, "cpu_flags": cpu.named_flags(),
               "onednn_cap": onednn_isa_cap(), "precision": precision, "device": device, "torch": torch.__version__}
     if device.startswith("cuda") and torch.cuda.is_available():
         record["gpu"] = torch.cuda.get_device_name(torch.device(device))
@@ -88,8 +91,9 @@ def onednn_isa_cap() -> str:
 
 
 def cpu_info(cpuinfo: str | Path = "/proc/cpuinfo") -> CPUInfo:
-    """Model name and flags of the first CPU; empty flags where ``/proc/cpuinfo`` is missing."""
-    model, flags = "unknown CPU", frozenset()
+    """Model name, family, model number and flags of the first CPU; empty flags where
+    ``/proc/cpuinfo`` is missing."""
+    model, flags, numbers = "unknown CPU", frozenset(), {}
     try:
         text = Path(cpuinfo).read_text()
     except OSError:
@@ -103,7 +107,9 @@ def cpu_info(cpuinfo: str | Path = "/proc/cpuinfo") -> CPUInfo:
             model = value.strip()
         elif key == "flags" and not flags:
             flags = frozenset(value.split())
-    return CPUInfo(model, flags)
+        elif key in ("cpu family", "model") and key not in numbers:
+            numbers[key] = value.strip()
+    return CPUInfo(model, flags, numbers.get("cpu family", ""), numbers.get("model", ""))
 
 
 #: glibc ``mallopt`` parameters (``<malloc.h>``).

@@ -72,7 +72,7 @@ _HEADER = re.compile(r"^patchail: preset \S+, device (?P<device>\S+), precision 
 class Machine:
     """What a run ran on: each field one value, or ``A + B`` for a run resumed elsewhere."""
 
-    cpu: str = UNKNOWN  # model name
+    cpu: str = UNKNOWN  # model name, with its family and model number where recorded
     flags: str = UNKNOWN  # the NAMED_CPU_FLAGS it has ("AVX-512, AVX512-BF16"; "none"), any oneDNN cap
     precision: str = UNKNOWN
     device: str = UNKNOWN
@@ -91,8 +91,15 @@ def _joined(values: list[str]) -> str:
     return " + ".join(dict.fromkeys(v or UNKNOWN for v in values)) or UNKNOWN
 
 
+def _cpu_text(record: dict) -> str:
+    """``AMD EPYC (family 26, model 2)``; the model name alone for a record without the numbers."""
+    numbers = ", ".join(f"{name} {record[key]}" for name, key in (("family", "cpu_family"), ("model", "cpu_model_number"))
+                        if record.get(key))
+    return f"{record.get('cpu', '')} ({numbers})" if numbers and record.get("cpu") else record.get("cpu", "")
+
+
 def _machine_from_records(records: list[dict], source: str) -> Machine:
-    return Machine(cpu=_joined([r.get("cpu", "") for r in records]),
+    return Machine(cpu=_joined([_cpu_text(r) for r in records]),
                    flags=_joined([_flags_text(r["cpu_flags"], r.get("onednn_cap", "")) if "cpu_flags" in r else ""
                                   for r in records]),
                    precision=_joined([r.get("precision", "") for r in records]),
