@@ -30,7 +30,7 @@ CELLS = [
     ("aggregation_freeway", "patchail+aggregation=min"), ("disclr_freeway", "patchail+disc_lr=0.0005"),
     ("disclr_freeway", "patchail+disc_lr=0.0005,frames=700000"),
     ("rl_freeway", "rl"),
-    ("reward_timing", "patchail+reward_timing=episode-end"), ("bf16_cartpole", "patchail"),
+    ("reward_timing", "patchail+reward_timing=episode-end"), ("bf16_cartpole", "patchail"), ("main_job", "patchail"),
 ]
 
 

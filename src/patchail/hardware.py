@@ -3,7 +3,7 @@
 bf16 autocast pays only where the hardware has bf16 matrix units: a CUDA GPU with bf16 support,
 or a CPU with AMX-BF16 or AVX512-BF16 (:attr:`CPUInfo.fast_bf16`). ``precision: auto`` picks bf16
 on such a GPU only: on a CPU it picks fp32 everywhere, so that the main job is the same algorithm
-on every CPU (PatchAIL on cartpole_swingup in bf16 ended below every fp32 seed on 2 seeds of 2,
+on every CPU (PatchAIL on cartpole_swingup in bf16 ended below every fp32 seed on 3 seeds of 3,
 docs/results.md). ``--precision bf16`` still runs bf16 on a CPU.
 """
 
