@@ -1,10 +1,10 @@
 """The patch-reward maps of several runs in one figure, one panel per run, one above the other.
 
-Runs `patchail explain --run RUN` for each ``RUN=NAME`` (its checkpoint, the same sample kinds,
+Runs `patchail explain --run RUN` for each ``RUN@NAME`` (its checkpoint, the same sample kinds,
 steps and seed for all) and stacks the ``rewards.png`` it writes under a title naming the run:
 
     python benchmarks/explain_side_by_side.py --out docs/images/equal_input_explain.png --steps 60 \
-        'runs/quickstart=patches on the pose' 'runs/stack=patches on the s′ stack'
+        'runs/quickstart@patches on the pose' 'runs/stack@patches on the s′ stack'
 
 Each panel keeps the colour scale `patchail explain` gave it (one per run: the runs' rewards
 differ in range). The explain directories are kept under ``--work`` (default: beside OUT) with
@@ -21,9 +21,10 @@ from pathlib import Path
 
 
 def parse_run(text: str) -> tuple[Path, str]:
-    """``RUN=NAME`` -> ``(RUN, NAME)``; NAME defaults to the run's directory name."""
-    run, _, name = text.partition("=")
-    return Path(run), name or Path(run).name
+    """``RUN@NAME`` -> ``(RUN, NAME)`` (a sweep's run directories hold ``=``, so ``@`` parts
+    them); NAME defaults to the run's directory name."""
+    run, sep, name = text.rpartition("@")
+    return (Path(run), name) if sep else (Path(text), Path(text).name)
 
 
 def explain(run: Path, out: Path, steps: int, seed: int) -> dict:
@@ -59,7 +60,7 @@ def stack(panels: list[tuple[str, Path]], out: Path) -> None:
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("runs", nargs="+", help="RUN=NAME: a run directory of `patchail train` and its panel title")
+    parser.add_argument("runs", nargs="+", help="RUN@NAME: a run directory of `patchail train` and its panel title")
     parser.add_argument("--out", type=Path, required=True, help="PNG to write")
     parser.add_argument("--steps", type=int, default=60, help="agent steps (pairs) per sample kind")
     parser.add_argument("--seed", type=int, default=0, help="seed of the agent and random rollouts")

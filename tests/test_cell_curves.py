@@ -51,8 +51,9 @@ def test_side_by_side_stacks_each_runs_panel_under_its_title(tmp_path):
     import numpy as np
 
     sbs = _load("explain_side_by_side")
-    assert sbs.parse_run("runs/a=patches on the pose") == (Path("runs/a"), "patches on the pose")
-    assert sbs.parse_run("runs/b") == (Path("runs/b"), "b")
+    assert sbs.parse_run("runs/a+disc_pair=false/seed0@patches on the pose") == (
+        Path("runs/a+disc_pair=false/seed0"), "patches on the pose")
+    assert sbs.parse_run("runs/b+x=1") == (Path("runs/b+x=1"), "b+x=1")
     panels = []
     for i, (h, w) in enumerate([(40, 80), (60, 60)]):
         path = tmp_path / f"p{i}.png"

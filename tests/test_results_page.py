@@ -31,6 +31,7 @@ CELLS = [
     ("disclr_freeway", "patchail+disc_lr=0.0005,frames=700000"),
     ("rl_freeway", "rl"),
     ("reward_timing", "patchail+reward_timing=episode-end"), ("bf16_cartpole", "patchail"), ("main_job", "patchail"),
+    ("equal_input", "patchail+disc_output=mean"), ("same_cpu", "patchail"),
 ]
 
 
