@@ -3,7 +3,9 @@
 # (docs/visual-shifts.md), on the `cpu` preset in fp32, resumable: run it again to go on; the
 # finished runs kept in docs/results/comparison/ are copied in first, so the sweeps skip them.
 # Two 1-thread runs at a time on 2 cores; about 35-45 minutes per cartpole run on one core.
-#   STAGE=cartpole  the cells of the cartpole_swingup table that §2's runs do not hold;
+#   STAGE=cartpole  the cells of the cartpole_swingup table that §2's runs do not hold, and the
+#                   patches on the pose again (same_cpu), so that patches and their mean are
+#                   compared on one CPU: a run's trajectory depends on the CPU it ran on;
 #   STAGE=walker    walker_stand at 400K frames: patches, their mean, shared-enc on (s, s');
 #   STAGE=shift     cartpole_swingup with the agent in background-medium, then color-medium:
 #                   PatchAIL, its mean, indep-enc on the pose, BC.
@@ -20,6 +22,8 @@ keep() { [ -d "docs/results/comparison/$1" ] && .venv/bin/python benchmarks/arch
 case $STAGE in
   cartpole)
     keep equal_input
+    keep same_cpu
+    $P sweep --tasks cartpole_swingup "${fp32[@]}" --methods patchail --out "$OUT/same_cpu"       # patches x pose
     c=(--tasks cartpole_swingup "${fp32[@]}" --out "$OUT/equal_input")
     $P sweep "${c[@]}" --methods patchail --set disc_output=mean                                  # mean x pose
     $P sweep "${c[@]}" --methods patchail --set disc_output=mean --set disc_frames=0 --set disc_pair=true  # mean x (s, s')
