@@ -239,10 +239,12 @@ def test_minutes_budget_stops_the_run_with_a_final_evaluation_and_resumes_with_m
     written = (out / "checkpoint.pt").stat().st_mtime_ns
     rl(out, "--frames", "1000000", "--minutes", "0.1")  # a spent budget stays spent
     assert counters(out) == first and (out / "checkpoint.pt").stat().st_mtime_ns == written
-    rl(out, "--frames", "1000000", "--minutes", "0.15")  # the budget counts every session of the run
+    # the budget counts every session of the run; 6 s more, since on a loaded machine a resume's
+    # own start can spend 3 s of wall time before its first step
+    rl(out, "--frames", "1000000", "--minutes", "0.2")
     second = counters(out)
     assert second["frame"] > first["frame"]
-    assert 9.0 <= load_checkpoint(out / "checkpoint.pt")["counters"]["elapsed"] < 60.0
+    assert 12.0 <= load_checkpoint(out / "checkpoint.pt")["counters"]["elapsed"] < 60.0
     frames = [int(r["frame"]) for r in read_csv(out / "eval.csv")]
     assert frames == sorted(set(frames)) and frames[-1] == second["frame"]
 
