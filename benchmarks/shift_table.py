@@ -63,7 +63,7 @@ def machines_line(name: str, which: str, runs: list[Run]) -> str:
     if len(precisions) > 1:
         raise SystemExit(f"shift_table: row {name!r}, {which}: its runs mix precisions ({', '.join(precisions)}); "
                          "one precision per table")
-    return f"{name}, {which}: {len(runs)} runs, {precisions[0]}, on {cpus}"
+    return f"{name}, {which}: {len(runs)} run{'' if len(runs) == 1 else 's'}, {precisions[0]}, on {cpus}"
 
 
 def welch_text(a, b) -> str:

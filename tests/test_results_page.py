@@ -32,6 +32,9 @@ CELLS = [
     ("rl_freeway", "rl"),
     ("reward_timing", "patchail+reward_timing=episode-end"), ("bf16_cartpole", "patchail"), ("main_job", "patchail"),
     ("equal_input", "patchail+disc_output=mean"), ("same_cpu", "patchail"),
+    ("shift_background-medium", "patchail+visual_shift=background-medium"),
+    ("shift_background-medium", "patchail+disc_output=mean,visual_shift=background-medium"),
+    ("shift_background-medium", "bc+visual_shift=background-medium"),
 ]
 
 
@@ -86,3 +89,22 @@ def test_the_freeway_reference_levels_come_from_the_kept_reference_file():
     levels = {label: format_mean_std(*mean_std(g.last(3))) for (task, label), g in groups.items()}
     assert levels == {"reference always-up": "21.0", "reference random": "0.0"}
     assert "| always UP (`docs/results/reference/freeway.csv`, 30 games) | 21.0 |" in PAGE
+
+
+def test_the_visual_shift_table_is_what_shift_table_prints_from_the_kept_runs():
+    import subprocess
+    import sys
+
+    shifted = KEPT / "shift_background-medium" / "cartpole_swingup"
+    rows = [f"patches@{KEPT / 'same_cpu' / 'cartpole_swingup' / 'patchail'}@{shifted / 'patchail+visual_shift=background-medium'}",
+            f"mean@{KEPT / 'equal_input' / 'cartpole_swingup' / 'patchail+disc_output=mean'}"
+            f"@{shifted / 'patchail+disc_output=mean,visual_shift=background-medium'}",
+            f"BC@{KEPT / 'methods' / 'cartpole_swingup' / 'bc'}@{shifted / 'bc+visual_shift=background-medium'}"]
+    proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "shift_table.py"), "--shift", "background-medium",
+                           "--compare", "patches,mean", *rows], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    table = [line for line in proc.stdout.splitlines() if line.startswith("| ")]
+    assert len(table) == 1 + 3  # the header and a row per method
+    (welch,) = [line for line in proc.stdout.splitlines() if line.startswith("Welch's t, patches minus mean")]
+    for line in table + [welch]:
+        assert line in PAGE, f"not on docs/results.md: {line}"
