@@ -13,22 +13,24 @@ import argparse
 import sys
 from pathlib import Path
 
-from patchail.experiments.report import collect_runs
+from patchail.experiments.report import Run, collect_runs
 from patchail.stats import format_mean_std, mean_std, welch_t
+
+
+def finished_runs(row: Path, last: int) -> list[Run]:
+    """The runs under ``row``, each finished with ``last`` evaluations; a one-line exit otherwise."""
+    runs = collect_runs(row)
+    if not runs:
+        raise SystemExit(f"{row}: no runs")
+    for run in runs:
+        if run.state != "finished" or run.last(last) is None:
+            raise SystemExit(f"{row / run.name}: not finished ({run.state}), so it has no final return")
+    return runs
 
 
 def final_returns(row: Path, last: int) -> dict[str, float]:
     """``{seed directory: final return}`` of the finished runs under ``row``."""
-    runs = collect_runs(row)
-    if not runs:
-        raise SystemExit(f"{row}: no runs")
-    out = {}
-    for run in runs:
-        value = run.last(last)
-        if run.state != "finished" or value is None:
-            raise SystemExit(f"{row / run.name}: not finished ({run.state}), so it has no final return")
-        out[run.name] = value
-    return out
+    return {run.name: run.last(last) for run in finished_runs(row, last)}
 
 
 def main(argv: list[str] | None = None) -> int:

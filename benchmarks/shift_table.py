@@ -22,7 +22,9 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from patchail.experiments.report import Run, collect_runs
+from compare_final import finished_runs  # benchmarks/ is on sys.path when this script runs
+
+from patchail.experiments.report import Run
 from patchail.stats import format_mean_std, mean_std, welch_t
 
 
@@ -44,17 +46,6 @@ def parse_row(text: str) -> tuple[str, Path, Path]:
     if len(parts) != 3 or not all(parts):
         raise SystemExit(f"shift_table: a row is NAME@UNSHIFTED_DIR@SHIFTED_DIR, got {text!r}")
     return parts[0], Path(parts[1]), Path(parts[2])
-
-
-def finished_runs(cell: Path, last: int) -> list[Run]:
-    """The runs under ``cell``, each finished with ``last`` evaluations; a one-line exit otherwise."""
-    runs = collect_runs(cell)
-    if not runs:
-        raise SystemExit(f"shift_table: {cell}: no runs")
-    for run in runs:
-        if run.state != "finished" or run.last(last) is None:
-            raise SystemExit(f"shift_table: {cell / run.name}: not finished ({run.state}), so it has no final return")
-    return runs
 
 
 def machines_line(name: str, which: str, runs: list[Run]) -> str:
