@@ -36,6 +36,7 @@ CELLS = [
     ("shift_background-medium", "patchail+visual_shift=background-medium"),
     ("shift_background-medium", "patchail+disc_output=mean,visual_shift=background-medium"),
     ("shift_background-medium", "bc+visual_shift=background-medium"),
+    ("shift_background-medium", "indep-enc+disc_frames=1,disc_pair=false,visual_shift=background-medium"),
 ]
 
 
@@ -100,12 +101,14 @@ def test_the_visual_shift_table_is_what_shift_table_prints_from_the_kept_runs():
     rows = [f"patches@{KEPT / 'same_cpu' / 'cartpole_swingup' / 'patchail'}@{shifted / 'patchail+visual_shift=background-medium'}",
             f"mean@{KEPT / 'equal_input' / 'cartpole_swingup' / 'patchail+disc_output=mean'}"
             f"@{shifted / 'patchail+disc_output=mean,visual_shift=background-medium'}",
+            f"indep-enc@{KEPT / 'equal_input' / 'cartpole_swingup' / 'indep-enc+disc_frames=1,disc_pair=false'}"
+            f"@{shifted / 'indep-enc+disc_frames=1,disc_pair=false,visual_shift=background-medium'}",
             f"BC@{KEPT / 'methods' / 'cartpole_swingup' / 'bc'}@{shifted / 'bc+visual_shift=background-medium'}"]
     proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "shift_table.py"), "--shift", "background-medium",
                            "--compare", "patches,mean", *rows], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     table = [line for line in proc.stdout.splitlines() if line.startswith("| ")]
-    assert len(table) == 1 + 3  # the header and a row per method
+    assert len(table) == 1 + 4  # the header and a row per method
     (welch,) = [line for line in proc.stdout.splitlines() if line.startswith("Welch's t, patches minus mean")]
     for line in table + [welch]:
         assert line in PAGE, f"not on docs/results.md: {line}"
