@@ -32,6 +32,7 @@ CELLS = [
     ("rl_freeway", "rl"),
     ("reward_timing", "patchail+reward_timing=episode-end"), ("bf16_cartpole", "patchail"), ("main_job", "patchail"),
     ("equal_input", "patchail+disc_output=mean"), ("equal_input", "indep-enc+disc_frames=1,disc_pair=false"),
+    ("equal_input", "patchail+disc_frames=0,disc_output=mean,disc_pair=true"),
     ("same_cpu", "patchail"),
     ("shift_background-medium", "patchail+visual_shift=background-medium"),
     ("shift_background-medium", "patchail+disc_output=mean,visual_shift=background-medium"),
